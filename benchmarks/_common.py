@@ -49,10 +49,13 @@ def peak_rss_mb() -> float:
     return float("nan")
 
 
-def run_worker(module: str, *args: str) -> dict:
-    """Run ``python -m module --worker args...`` in a fresh process; it prints one JSON line last."""
+def run_worker(module: str, *args: str, env: dict[str, str] | None = None) -> dict:
+    """Run ``python -m module --worker args...`` in a fresh process; it prints one JSON line last.
+
+    ``env``: the worker's whole environment (default: this process's)."""
+    env = {**(os.environ if env is None else env), "TF_CPP_MIN_LOG_LEVEL": "3"}
     out = subprocess.run([sys.executable, "-m", module, "--worker", *args], capture_output=True, text=True,
-                         check=False, env={**os.environ, "TF_CPP_MIN_LOG_LEVEL": "3"})
+                         check=False, env=env)
     if out.returncode != 0:
         raise RuntimeError(f"{module} worker {args} failed:\n{out.stderr[-2000:]}")
     return json.loads(out.stdout.strip().splitlines()[-1])

@@ -12,7 +12,8 @@ texture, seen at 512 x 512 (azimuth 20, elevation 10 degrees, 2.4 m, 40 degree f
   no visibility-aware vertex gradients, so ours does strictly more work there).
 
 Each side runs in its own process with the same thread count (torch ``set_num_threads``, Dr.Jit
-``set_thread_count``, llvmpipe ``LP_NUM_THREADS``; ``OMP_WAIT_POLICY=PASSIVE``; both with
+``set_thread_count``, llvmpipe ``LP_NUM_THREADS``), and ours also on one thread, the robust setting on
+this VM (see ``OURS``); both with
 ``invisible.runtime.tune_allocator``, worth ~15% CPU to us), in two alternating
 rounds; times are medians over both rounds (wall clock, after 3 warm-up runs, which include Mitsuba's
 JIT compilation); CPU time (all threads of the process) is shown too, as a busy machine disturbs it
@@ -157,16 +158,40 @@ def worker(args: list[str]) -> None:
     print(json.dumps(res))
 
 
+# Our thread settings, each run in its own worker process (libgomp reads its variables at start-up).
+# On this 2-core VM a sleeping vCPU is slow to wake, and most of the renderer's ops are too small to
+# split well: with 2 torch threads under OMP_WAIT_POLICY=PASSIVE every parallel op pays that wake-up
+# (measured ~2x slower forward on an idle machine than 1 thread); a short spin (GOMP_SPINCOUNT) avoids
+# it on an idle machine but steals the core from a neighbour on a busy one (measured 5x slower). One
+# torch thread and one llvmpipe thread is the robust setting: nothing to wake, nothing spinning.
+# Dr.Jit (Mitsuba) runs its own pool with ``threads`` threads.
+OURS = {
+    "one": ("1 torch + 1 llvmpipe thread", 1, {"OMP_WAIT_POLICY": "PASSIVE"}),
+    "passive": ("{t} threads, OMP_WAIT_POLICY=PASSIVE", None, {"OMP_WAIT_POLICY": "PASSIVE"}),
+    "spin": ("{t} threads, GOMP_SPINCOUNT=30000", None, {"GOMP_SPINCOUNT": "30000"}),
+}
+
+
+def _run(kind: str, threads: int, repeats: int, env_extra: dict[str, str]) -> dict:
+    env = {k: v for k, v in os.environ.items() if k not in ("OMP_WAIT_POLICY", "GOMP_SPINCOUNT")}
+    env.update(env_extra)
+    env["LP_NUM_THREADS"] = str(threads)
+    return run_worker("benchmarks.bench_render", kind, str(threads), str(repeats), env=env)
+
+
 def main(threads: int = 2, rounds: int = 2, repeats: int = REPEATS) -> dict:
     """Print medians, ratios and memory; return them (ms, MB)."""
-    os.environ["OMP_WAIT_POLICY"] = "PASSIVE"
-    os.environ["LP_NUM_THREADS"] = str(threads)
-    runs: dict[str, list[dict]] = {"moderngl": [], "torch": [], "mitsuba": []}
+    order = [*OURS, "mitsuba"]
+    runs: dict[str, list[dict]] = {k: [] for k in (*OURS, "torch", "mitsuba")}
     for r in range(rounds):
-        for kind in ("moderngl", "mitsuba") if r % 2 == 0 else ("mitsuba", "moderngl"):
-            runs[kind].append(run_worker("benchmarks.bench_render", kind, str(threads), str(repeats)))
-    short = str(max(3, repeats // 2))
-    runs["torch"].append(run_worker("benchmarks.bench_render", "torch", str(threads), short))
+        for kind in order if r % 2 == 0 else order[::-1]:
+            if kind == "mitsuba":
+                runs[kind].append(_run("mitsuba", threads, repeats, {"OMP_WAIT_POLICY": "PASSIVE"}))
+            else:
+                _, t, env_extra = OURS[kind]
+                runs[kind].append(_run("moderngl", t or threads, repeats, env_extra))
+    short = max(3, repeats // 2)
+    runs["torch"].append(_run("torch", 1, short, OURS["one"][2]))
 
     def pooled(v: list[dict], key: str) -> float:
         return statistics.median([t for run in v for t in run[key]])
@@ -182,11 +207,11 @@ def main(threads: int = 2, rounds: int = 2, repeats: int = REPEATS) -> dict:
         }
         for k, v in runs.items()
     }
-    tri = runs["moderngl"][0]["triangles"]
-    cov = runs["moderngl"][0]["coverage"]
+    tri = runs["one"][0]["triangles"]
+    cov = runs["one"][0]["coverage"]
     print(
         f"render {SIZE}x{SIZE}, {tri:,} triangles ({cov:.0%} of the pixels covered), 512x512 texture; "
-        f"{threads} threads each (torch / Dr.Jit / llvmpipe), OMP_WAIT_POLICY=PASSIVE; "
+        f"Mitsuba: {threads} Dr.Jit threads; "
         f"medians of {rounds} rounds x {repeats} runs; load average {os.getloadavg()[0]:.1f} at the end"
     )
     mi_ = med["mitsuba"]
@@ -203,8 +228,8 @@ def main(threads: int = 2, rounds: int = 2, repeats: int = REPEATS) -> dict:
         ]
     ]
     for name, k in [
-        ("ours (moderngl EGL raster)", "moderngl"),
-        ("ours (PyTorch raster)", "torch"),
+        *((f"ours (moderngl), {label.format(t=threads)}", k) for k, (label, _, _) in OURS.items()),
+        ("ours (PyTorch raster), 1 torch thread", "torch"),
         (f"Mitsuba 3 prb llvm_ad_rgb {SPP} spp", "mitsuba"),
     ]:
         m = med[k]
@@ -221,7 +246,7 @@ def main(threads: int = 2, rounds: int = 2, repeats: int = REPEATS) -> dict:
             ]
         )
     print(table(rows))
-    ours = med["moderngl"]
+    ours = med["one"]
 
     def verdict(ok: bool) -> str:
         return "met" if ok else "missed"
@@ -237,6 +262,7 @@ def main(threads: int = 2, rounds: int = 2, repeats: int = REPEATS) -> dict:
         f"CPU-time ratios (less disturbed by a busy machine): {mi_['fb_cpu'] / ours['fb_cpu']:.1f}x fwd+bwd, "
         f"{mi_['fwd_cpu'] / ours['fwd_cpu']:.1f}x forward"
     )
+    print(f"targets are read on the first row (ours on one core; Mitsuba on {threads})")
     return med
 
 

@@ -80,23 +80,30 @@ def _timed(fn) -> tuple[float, float]:
     return time.perf_counter() - w, time.process_time() - c
 
 
+# Timed calls per framework and pass after the warm-up; the forward passes of both torch paths and TF are
+# interleaved call by call in one loop (so all three see the same machine), forward+backward in another.
+REPS = {1: 25, 8: 5}
+GROUPS = (("forward", "forward_eager"), ("forward_backward",))
+
+
 def worker(argv: list[str]) -> None:
     mode, batch, threads = argv[0], int(argv[1]), int(argv[2])
     set_threads(threads)
     if mode == "both":  # alternate torch and TF call by call
         fns = {"torch": _torch_fns(batch), "tf": _tf_fns(batch, threads)}
         res: dict = {}
-        for key in PASSES:
-            reps = 7 if batch == 1 else 4
-            samples = {fw: [] for fw in fns}
-            for i in range(reps + WARMUP):
-                for fw in fns:
+        for group in GROUPS:
+            calls = [("torch", key) for key in group] + [("tf", group[0])]
+            samples: dict = {c: [] for c in calls}
+            for i in range(REPS[batch] + WARMUP):
+                for fw, key in calls:
                     t = _timed(fns[fw][key])
                     if i >= WARMUP:
-                        samples[fw].append(t)
-            for fw, s in samples.items():
-                res[f"{fw}_{key}_wall"] = statistics.median(v[0] for v in s)
-                res[f"{fw}_{key}_cpu"] = statistics.median(v[1] for v in s)
+                        samples[(fw, key)].append(t)
+            for key in group:
+                for fw, k in (("torch", key), ("tf", group[0])):
+                    res[f"{fw}_{key}_wall"] = statistics.median(v[0] for v in samples[(fw, k)])
+                    res[f"{fw}_{key}_cpu"] = statistics.median(v[1] for v in samples[(fw, k)])
     else:  # peak memory of one framework alone, forward+backward
         fns = _torch_fns(batch) if mode == "torch" else _tf_fns(batch, threads)
         for _ in range(2):

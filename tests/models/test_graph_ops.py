@@ -216,7 +216,7 @@ def test_fused_path_follows_weight_changes_and_can_be_switched_off():
     with torch.no_grad():
         for _ in range(3):
             before = net(x)
-        last = net._steps[-2].param + "__b"  # the bias of a layer feeding the output
+        last = net.steps[-2].param + "__b"  # the bias of a layer feeding the output
         net.weights[last].add_(1.0)
         after = net(x)
         net.fuse = False

@@ -42,15 +42,15 @@ class ModularGraph(nn.Module):
 
     def __init__(self, graph: TFGraphNet):
         super().__init__()
-        self._steps = graph._steps
-        self._free_after = graph._free_after
-        self._input, self._output = graph.input_name, graph._output
+        self._steps = graph.steps
+        self._free_after = graph.free_after
+        self._input, self._output = graph.input_name, graph.output_value
         self.ops = nn.ModuleList()
         self._op_of: list[int] = []  # index into self.ops for each step, -1 if none
         w = graph.weights
-        self.__dict__["_biases"] = {st.param: w[st.param + "__b"] for st in graph._steps if st.kind == "bias"}
-        self.unsupported = sorted({"relu6" for st in graph._steps if "relu6" in (st.kind, st.relu)})
-        for st in graph._steps:
+        self.__dict__["_biases"] = {st.param: w[st.param + "__b"] for st in graph.steps if st.kind == "bias"}
+        self.unsupported = sorted({"relu6" for st in graph.steps if "relu6" in (st.kind, st.relu)})
+        for st in graph.steps:
             if st.kind in ("conv", "dwconv"):
                 weight, bias = w[st.param + "__w"], w[st.param + "__b"]
                 groups = weight.shape[0] if st.kind == "dwconv" else 1

@@ -134,7 +134,7 @@ class _Plain(nn.Module):
         if entry is not None:
             self.entry_pad = (same_padding(shape[2], entry.kernel, entry.stride)
                               + same_padding(shape[3], entry.kernel, entry.stride))
-        for idx, (st, free) in enumerate(zip(graph._steps, graph._free_after, strict=True)):
+        for idx, (st, free) in enumerate(zip(graph.steps, graph.free_after, strict=True)):
             h, w = size[st.inputs[0]]
             if st.kind in ("conv", "dwconv"):
                 weight = params[st.param + "__w"].detach()
@@ -181,7 +181,7 @@ class _Plain(nn.Module):
                     self.register_buffer(f"b{idx}", params[st.param + "__b"].detach())
                 size[st.name], channels[st.name] = (h, w), channels[st.inputs[0]]
                 self.program.append((st.kind, idx, st.inputs[0], st.name, free))
-        self.input_name, self.output = graph.input_name, graph._output
+        self.input_name, self.output = graph.input_name, graph.output_value
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         if self.entry_pad is None:

@@ -45,7 +45,7 @@ class UnsupportedGraphError(ValueError):
 
 
 @dataclass(frozen=True)
-class _Step:
+class GraphStep:
     """One fused op: ``kind`` in conv|dwconv|concat|maxpool|bias|relu|relu6|identity."""
 
     name: str
@@ -125,7 +125,7 @@ class TFGraphNet(nn.Module):
                 consumers[i] = consumers.get(i, 0) + 1
         self.input_name, self.output_name = input_name, output_name
         self.weights = nn.ParameterDict()
-        steps: list[_Step] = []
+        steps: list[GraphStep] = []
         alias: dict[str, str] = {}  # fused-away node -> node that now carries its value
         folded: dict[str, torch.Tensor] = {}  # 1x1 depthwise node -> its scale, awaiting its consumer
         done: set[str] = set()
@@ -220,26 +220,26 @@ class TFGraphNet(nn.Module):
                 weight = weight.float().contiguous(memory_format=torch.channels_last)
                 self.weights[key + "__w"] = nn.Parameter(weight, requires_grad=False)
                 self.weights[key + "__b"] = nn.Parameter(bias, requires_grad=False)
-                steps.append(_Step(out_name, kind, (src(node.inputs[0]),), int(strides[1]), int(kh),
+                steps.append(GraphStep(out_name, kind, (src(node.inputs[0]),), int(strides[1]), int(kh),
                                    node.attrs.get("padding", "SAME"), relu, key, biased))
             elif node.op == "BiasAdd":
                 key = _plain(name)
                 self.weights[key + "__b"] = nn.Parameter(const(node.inputs[1]).float(), requires_grad=False)
-                steps.append(_Step(name, "bias", (src(node.inputs[0]),), param=key))
+                steps.append(GraphStep(name, "bias", (src(node.inputs[0]),), param=key))
             elif node.op in ("Relu", "Relu6", "Identity"):
-                steps.append(_Step(name, node.op.lower(), (src(node.inputs[0]),)))
+                steps.append(GraphStep(name, node.op.lower(), (src(node.inputs[0]),)))
             elif node.op == "ConcatV2":
                 axis = int(const(node.inputs[-1]).item())
                 if axis not in (3, -1):
                     raise UnsupportedGraphError(f"node {name}: concat on axis {axis} (only channels)")
-                steps.append(_Step(name, "concat", tuple(src(i) for i in node.inputs[:-1])))
+                steps.append(GraphStep(name, "concat", tuple(src(i) for i in node.inputs[:-1])))
             elif node.op == "MaxPool":
                 _check_nhwc(node)
                 k = node.attrs["ksize"]
                 s = node.attrs["strides"]
                 if k[1] != k[2] or s[1] != s[2]:
                     raise UnsupportedGraphError(f"node {name}: non-square pooling {k} {s}")
-                steps.append(_Step(name, "maxpool", (src(node.inputs[0]),), int(s[1]), int(k[1]),
+                steps.append(GraphStep(name, "maxpool", (src(node.inputs[0]),), int(s[1]), int(k[1]),
                                    node.attrs.get("padding", "SAME")))
         if folded:
             raise UnsupportedGraphError(f"internal: unconsumed folded nodes {sorted(folded)}")
@@ -258,12 +258,27 @@ class TFGraphNet(nn.Module):
         self._entry_conv = (readers[0] if len(readers) == 1 and readers[0].kind in ("conv", "dwconv")
                             and readers[0].kernel > 1 and readers[0].inputs == (self.input_name,) else None)
 
+    @property
+    def steps(self) -> tuple[GraphStep, ...]:
+        """The fused ops in execution order (for other executors of the same graph, e.g. attribution)."""
+        return tuple(self._steps)
+
+    @property
+    def free_after(self) -> tuple[tuple[str, ...], ...]:
+        """Per step, the values whose last reader it is (an executor may drop them after the step)."""
+        return tuple(tuple(f) for f in self._free_after)
+
+    @property
+    def output_value(self) -> str:
+        """The value the network returns: ``output_name``, or what an Identity chain aliases it to."""
+        return self._output
+
     def _find_split_concats(self) -> frozenset[str]:
         """Concats that need not be materialised: every consumer is a bias-free, ReLU-free, stride-1
         depthwise conv, and every consumer of those is a 1x1 conv. Depthwise acts per channel and a 1x1
         conv is a sum over channel blocks, so the concat's parts are carried separately and the 1x1
         conv accumulates one GEMM per part (the OpenPose stage inputs: 921 channels, 5 stages)."""
-        readers: dict[str, list[_Step]] = {}
+        readers: dict[str, list[GraphStep]] = {}
         for st in self._steps:
             for i in st.inputs:
                 readers.setdefault(i, []).append(st)
@@ -360,7 +375,7 @@ class TFGraphNet(nn.Module):
         return env[self._output]
 
     @staticmethod
-    def _on_parts(st: _Step, parts: _Parts, weight: torch.Tensor, bias: torch.Tensor):
+    def _on_parts(st: GraphStep, parts: _Parts, weight: torch.Tensor, bias: torch.Tensor):
         """A depthwise conv (-> parts) or 1x1 conv (-> one tensor) applied to a split concat."""
         if st.kind == "dwconv":
             out, c0 = [], 0

@@ -7,9 +7,11 @@ import json
 
 import numpy as np
 import pytest
+import torch
 import yaml
 from typer.testing import CliRunner
 
+from invisible.bodies import tshirt
 from invisible.cli import app
 
 TINY = ["--frames", "3", "--warmup", "1", "--samples", "4", "--test-fraction", "0.25", "--size", "64x64",
@@ -24,7 +26,7 @@ def _ok(args):
 
 
 @pytest.mark.slow
-def test_simulated_dataset_trains_and_tests_the_tshirt_attack(tmp_path, mobilenet):
+def test_simulated_dataset_trains_and_tests_the_tshirt_attack(tmp_path, mobilenet, monkeypatch):
     sim, skin = tmp_path / "sim", tmp_path / "skin"
     r = _ok(["dataset", "tshirt", "--simulate", "--motion", "running", *TINY, "--out", str(sim)])
     assert "cloth person_00" in r.output and "cloth.json, garments/" in r.output
@@ -49,13 +51,40 @@ def test_simulated_dataset_trains_and_tests_the_tshirt_attack(tmp_path, mobilene
     from invisible.experiments.eval_images import load_eval_images
 
     assert list(load_eval_images(tmp_path / "skin-on-sim").names) == ["00003"]  # the simulated test sample
-    # The evaluation renders its radial views with the test sample's simulated T-shirt.
-    from invisible.experiments.tshirt_runs import evaluate_tshirt
+    # The evaluation renders its radial views with the test sample's simulated T-shirt, and the unseen
+    # person of its transfer video wears a T-shirt simulated with the test set's settings and warm-up.
+    from invisible.data.dressed import load_config
+    from invisible.data.dressed_cloth import simulated_tshirt
+    from invisible.experiments import tshirt_runs
 
-    result = evaluate_tshirt(
-        mobilenet, tmp_path / "skin-on-sim", azimuths=(0.0,), elevations=(0.0,), video=False
+    drawn = []
+
+    def spy(*args, **kwargs):
+        drawn.append(kwargs.get("garment_vertices"))
+        return render_views(*args, **kwargs)
+
+    render_views = tshirt_runs.render_views
+    monkeypatch.setattr(tshirt_runs, "render_views", spy)
+    result = tshirt_runs.evaluate_tshirt(
+        mobilenet, tmp_path / "skin-on-sim", azimuths=(0.0,), elevations=(0.0,), frames=2
     )
     assert result["test_samples"] == 1 and result["radial"]["sample"] == 3
+    t = result["transfer"]
+    assert t["garment_geometry"] == "simulated" and set(t) >= {"run", "walk", "cloth_run", "cloth_walk"}
+    assert t["cloth_run"]["max_penetration_mm"] < 3.0
+    ev = tmp_path / "skin-on-sim" / "evaluate"
+    for gait in ("run", "walk"):  # warm-up 1 + 2 frames simulated, cached
+        assert len(list((ev / "checkpoints" / "cloth" / gait).glob("frame_*.npz"))) == 3
+    assert (ev / "artifacts" / "running.mp4").is_file()
+    from invisible.bodies import load_body_model, sample_people
+
+    body, dcfg = load_body_model(), load_config(sim)
+    newcomer = sample_people(dcfg.num_people + 2, dcfg.people_seed)[-1]
+    cache = ev / "checkpoints" / "cloth" / "run"
+    bodies, shirt, _ = simulated_tshirt(body, newcomer, "run", 2, dcfg.motion, cache, progress=False)
+    assert torch.equal(drawn[1]["tshirt"], shirt)  # the running video's T-shirt (after the radial views)
+    skinned = tshirt(body).vertices(bodies, body.faces)
+    assert float((shirt - skinned).norm(dim=-1).mean()) > 5e-4  # not the skinned T-shirt again
 
 
 def test_dataset_tshirt_errors(tmp_path):

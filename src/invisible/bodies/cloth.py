@@ -7,7 +7,10 @@ edge (Newton's vertex block descent solver, graph-coloured Gauss-Seidel: stable 
 with milligram particles, where Newton's Jacobi XPBD diverges), gravity, and contact with the body
 mesh, whose vertices move from frame to frame (linearly interpolated across the substeps, with
 their velocities, so contact friction drags the cloth along). The rest shape is the skinned garment
-of frame 0. The output keeps the garment's
+of frame 0; the cloth starts from it pushed out of the skin's folds. After every frame, particles
+inside the body's volume are projected out of it and lose their velocity into it
+(:attr:`ClothSettings.project_clearance_m`): the contact alone leaves the inner sleeves up to 2 cm
+deep where linear blend skinning sinks the swinging arm into the torso. The output keeps the garment's
 topology and UVs: frame ``t`` is a (G, 3) array over the garment's own (UV-split) vertices.
 
     sim = simulate_motion(model, person, run_cycle(30), cache_dir="cache/run")   # ClothFrames
@@ -27,7 +30,7 @@ import json
 import math
 import os
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -44,6 +47,7 @@ __all__ = [
     "ClothSettings",
     "cloth_report",
     "edge_strain",
+    "project_outside",
     "simulate_garment",
     "simulate_motion",
 ]
@@ -83,6 +87,12 @@ class ClothSettings:
     """Damping of cloth-body contact (Newton's ``soft_contact_kd``)."""
     friction: float = 0.6
     """Coulomb friction between cloth and skin."""
+    project_clearance_m: float = 0.001
+    """After every frame, particles inside the body's volume or closer than this to its surface are moved
+    out to this clearance (:func:`invisible.bodies.geometry.push_outside`: the winding number tells inside
+    from outside, robust where the skinned body intersects itself, e.g. where a swinging arm meets the
+    torso), and the part of their velocity into the body (relative to the skin's) is removed, so the
+    simulation goes on from outside the body. 0 turns it off."""
     settle_frames: int = 0
     """Frames of rest on the first body pose before the motion starts; frame 0 is then the settled
     garment instead of the skinned one."""
@@ -97,6 +107,11 @@ class ClothSettings:
         for name in ("density_kg_m2", "stretch_ke", "particle_radius_m"):
             if not float(getattr(self, name)) > 0:
                 raise BodyInputError(f"{name}: expected a positive value, got {getattr(self, name)}")
+        if not float(self.project_clearance_m) >= 0:
+            raise BodyInputError(
+                f"project_clearance_m: expected >= 0 metres (0: no projection), got "
+                f"{self.project_clearance_m}"
+            )
         if int(self.settle_frames) < 0:
             raise BodyInputError(f"settle_frames: expected >= 0, got {self.settle_frames}")
 
@@ -111,6 +126,11 @@ class ClothFrames:
         fps: frames per second of the motion.
         frame_time_s: (T,) wall-clock seconds spent simulating each frame when it was simulated (read
             back from the cache for cached frames; 0 for frame 0, the start).
+        projected: (T,) int64 particles moved out of the body after each frame
+            (:attr:`ClothSettings.project_clearance_m`), or None where not recorded.
+        projection_m: (T,) float64 the largest such move in each frame, metres, or None.
+        rest: (G, 3) the cloth's rest shape (the skinned garment of frame 0 before it is pushed out of the
+            skin's folds, which can merge neighbouring vertices), or None: then frame 0 is the rest shape.
     """
 
     vertices: torch.Tensor
@@ -118,6 +138,9 @@ class ClothFrames:
     uv: torch.Tensor
     fps: float
     frame_time_s: torch.Tensor
+    projected: torch.Tensor | None = field(default=None)
+    projection_m: torch.Tensor | None = field(default=None)
+    rest: torch.Tensor | None = field(default=None)
 
     @property
     def num_frames(self) -> int:
@@ -135,6 +158,8 @@ class ClothReport:
         p99_stretch: its 99th percentile over all edges and frames.
         mean_abs_strain: mean |strain| over all edges and frames.
         mean_frame_time_s: mean simulation wall time per simulated frame, seconds.
+        mean_projected: mean particles moved out of the body per simulated frame (0 if not recorded).
+        max_projection_m: the largest such move, metres.
     """
 
     max_penetration_m: float
@@ -143,6 +168,8 @@ class ClothReport:
     p99_stretch: float
     mean_abs_strain: float
     mean_frame_time_s: float
+    mean_projected: float = 0.0
+    max_projection_m: float = 0.0
 
 
 def _newton():
@@ -189,16 +216,73 @@ def _digest(*arrays, extra: str = "") -> str:
     return h.hexdigest()[:16]
 
 
-def _save_frame(path: Path, q: np.ndarray, qd: np.ndarray, seconds: float, body: str) -> None:
+_CACHE_VERSION = 2
+"""Part of the cache key; bumped when the same settings give other frames (2: the per-frame projection)."""
+
+
+@dataclass(frozen=True)
+class _Frame:
+    """One simulated frame: particle positions and velocities (P, 3) float32, the wall seconds it took, and
+    the particles moved out of the body after it (count, largest move in metres)."""
+
+    q: np.ndarray
+    qd: np.ndarray
+    seconds: float
+    projected: int = 0
+    projection_m: float = 0.0
+
+
+def _save_frame(path: Path, f: _Frame, body: str) -> None:
     tmp = path.with_name(path.name + ".tmp.npz")
-    np.savez(tmp, q=q, qd=qd, seconds=np.float64(seconds), body=np.array(body))
+    np.savez(tmp, q=f.q, qd=f.qd, seconds=np.float64(f.seconds), body=np.array(body),
+             projected=np.int64(f.projected), projection_m=np.float64(f.projection_m))
     os.replace(tmp, path)
+
+
+def _load_frame(path: Path) -> tuple[_Frame, str]:
+    with np.load(path) as z:
+        frame = _Frame(z["q"], z["qd"], float(z["seconds"]), int(z["projected"]), float(z["projection_m"]))
+        return frame, str(z["body"])
+
+
+def project_outside(
+    q: np.ndarray, qd: np.ndarray, body: np.ndarray, body_velocity: np.ndarray, faces: torch.Tensor,
+    clearance: float,
+) -> tuple[np.ndarray, np.ndarray, int, float]:
+    """Particles moved out of the body's volume to ``clearance``, with no velocity into the body.
+
+    Particles inside the (self-intersecting) body or closer than ``clearance`` to its surface move out
+    (:func:`invisible.bodies.geometry.push_outside`); for each moved one, the component of its velocity
+    relative to the nearest body vertex's along the move's direction is clamped to >= 0 (it no longer
+    moves into the skin, and keeps any speed away from it).
+
+    Args:
+        q, qd: (P, 3) particle positions (metres) and velocities (m/s); body, body_velocity: (V, 3) the body
+            mesh's vertices and their velocities; faces: (F, 3) int64 body triangles; clearance: metres.
+    Returns:
+        (positions, velocities) (P, 3) float32, the number of particles moved and the largest move (metres).
+    """
+    from .geometry import push_outside
+
+    p = torch.from_numpy(np.asarray(q, dtype=np.float32))
+    with torch.no_grad():
+        out = push_outside(p, torch.from_numpy(np.asarray(body, dtype=np.float32)), faces, float(clearance))
+    dist = (out - p).norm(dim=-1)
+    moved = torch.nonzero(dist > 0)[:, 0]
+    v = torch.from_numpy(np.array(qd, dtype=np.float32))
+    if moved.numel():
+        n = (out[moved] - p[moved]) / dist[moved, None]  # (M, 3) out of the body
+        nearest = torch.cdist(out[moved], torch.from_numpy(np.asarray(body, dtype=np.float32))).argmin(1)
+        skin = torch.from_numpy(np.asarray(body_velocity, dtype=np.float32))[nearest]
+        into = ((v[moved] - skin) * n).sum(-1, keepdim=True).clamp_max(0.0)
+        v[moved] = v[moved] - into * n
+    return out.numpy(), v.numpy(), int(moved.numel()), float(dist.max()) if dist.numel() else 0.0
 
 
 class _Sim:
     """The Newton model of one garment on one moving body (positions as float32 numpy arrays)."""
 
-    def __init__(self, start: np.ndarray, tris: np.ndarray, body0: np.ndarray, faces: np.ndarray, s):
+    def __init__(self, rest: np.ndarray, tris: np.ndarray, body0: np.ndarray, faces: np.ndarray, s):
         newton, wp = _newton()
         self.wp, self.s = wp, s
         b = newton.ModelBuilder()
@@ -207,7 +291,7 @@ class _Sim:
             rot=wp.quat_identity(),
             scale=1.0,
             vel=wp.vec3(0.0, 0.0, 0.0),
-            vertices=[wp.vec3(*p) for p in start.tolist()],
+            vertices=[wp.vec3(*p) for p in rest.tolist()],
             indices=tris.reshape(-1).tolist(),
             density=float(s.density_kg_m2),
             tri_ke=float(s.stretch_ke),
@@ -278,7 +362,8 @@ def simulate_garment(
     """Simulate ``garment`` as cloth on a body moving through frames.
 
     Frame 0 is the skinned garment on the first body (pushed out of skin folds); each later frame
-    is simulated from the previous one. With ``cache_dir``, every frame's particle positions and
+    is simulated from the previous one, then projected out of the body
+    (:attr:`ClothSettings.project_clearance_m`). With ``cache_dir``, every frame's particle positions and
     velocities are written there as it is done (``frame_00012.npz``, atomically, with a digest of
     that frame's body), and a later call resumes after the last cached frame whose body matches (a
     longer motion with the same start reuses the frames already done).
@@ -311,11 +396,13 @@ def simulate_garment(
     tris = inverse[g_faces].numpy().astype(np.int32)  # (Fg, 3) over the particles
 
     with torch.no_grad():
-        start = garment.vertices(bodies[:1], faces, resolve=True)[0]  # (G, 3)
+        rest = garment.vertices(bodies[:1], faces)[0]  # (G, 3) the rest shape
+        start = garment.vertices(bodies[:1], faces, resolve=True)[0]  # (G, 3) out of the skin's folds
     # Welded particles take the mean of their (identical up to rounding) seam copies.
     p = particle_body.shape[0]
-    start_p = torch.zeros(p, 3).index_add_(0, inverse, start) / torch.bincount(inverse, minlength=p)[:, None]
-    start_p = start_p.numpy()
+    count = torch.bincount(inverse, minlength=p)[:, None]
+    rest_p = (torch.zeros(p, 3).index_add_(0, inverse, rest) / count).numpy()
+    start_p = (torch.zeros(p, 3).index_add_(0, inverse, start) / count).numpy()
 
     bodies_np = bodies.numpy()
     faces_np = faces.numpy()
@@ -329,12 +416,13 @@ def simulate_garment(
         garment.body_vertex.cpu().numpy(),
         garment.faces.cpu().numpy(),
         extra=json.dumps(
-            {"settings": asdict(s), "fps": float(fps), "offset_m": garment.offset_m, "garment": garment.name},
+            {"settings": asdict(s), "fps": float(fps), "offset_m": garment.offset_m, "garment": garment.name,
+             "version": _CACHE_VERSION},
             sort_keys=True,
         ),
     )
     body_keys = [_digest(b) for b in bodies_np]
-    done: list[tuple[np.ndarray, np.ndarray, float]] = []
+    done: list[_Frame] = []
     if cache is not None:
         cache.mkdir(parents=True, exist_ok=True)
         meta = cache / "cloth.json"
@@ -342,8 +430,8 @@ def simulate_garment(
             old = json.loads(meta.read_text())
             if old.get("key") != key:
                 raise ClothError(
-                    f"{cache}: holds a different cloth simulation (key {old.get('key')}, expected {key});"
-                    " use another cache_dir"
+                    f"{cache}: holds a different cloth simulation (key {old.get('key')}, expected {key}; an"
+                    " older version or other settings); use another cache_dir or delete it"
                 )
         else:
             tmp = meta.with_name("cloth.json.tmp")
@@ -353,10 +441,10 @@ def simulate_garment(
             f = cache / f"frame_{t:05d}.npz"
             if not f.exists():
                 break
-            with np.load(f) as z:
-                if str(z["body"]) != body_keys[t]:
-                    break
-                done.append((z["q"], z["qd"], float(z["seconds"])))
+            frame, body_key = _load_frame(f)
+            if body_key != body_keys[t]:
+                break
+            done.append(frame)
 
     bar = None
     if progress and len(done) < t_total:
@@ -364,9 +452,9 @@ def simulate_garment(
 
         bar = tqdm(total=t_total, initial=len(done), desc="simulate cloth", unit="frame", leave=False)
     if len(done) < t_total:
-        sim = _Sim(start_p, tris, bodies_np[0], faces_np, s)
+        sim = _Sim(rest_p, tris, bodies_np[0], faces_np, s)
         if done:
-            sim.set_state(done[-1][0], done[-1][1])
+            sim.set_state(done[-1].q, done[-1].qd)
         else:
             sim.set_state(start_p, np.zeros_like(start_p))
             for _ in range(int(s.settle_frames)):
@@ -374,30 +462,37 @@ def simulate_garment(
             q, qd = sim.state()
             if s.settle_frames == 0:
                 q = start_p.astype(np.float32)
-            done.append((q, qd, 0.0))
+            done.append(_Frame(q, qd, 0.0))
             if cache is not None:
-                _save_frame(cache / "frame_00000.npz", q, qd, 0.0, body_keys[0])
+                _save_frame(cache / "frame_00000.npz", done[-1], body_keys[0])
             if bar is not None:
                 bar.update(1)
         for t in range(len(done), t_total):
             t0 = time.perf_counter()
             sim.frame(bodies_np[t - 1], bodies_np[t], frame_dt)
             q, qd = sim.state()
-            seconds = time.perf_counter() - t0
-            done.append((q, qd, seconds))
+            moved, move = 0, 0.0
+            if s.project_clearance_m > 0:
+                skin = (bodies_np[t] - bodies_np[t - 1]) / frame_dt  # (V, 3) m/s
+                q, qd, moved, move = project_outside(q, qd, bodies_np[t], skin, faces, s.project_clearance_m)
+                sim.set_state(q, qd)
+            done.append(_Frame(q, qd, time.perf_counter() - t0, moved, move))
             if cache is not None:
-                _save_frame(cache / f"frame_{t:05d}.npz", q, qd, seconds, body_keys[t])
+                _save_frame(cache / f"frame_{t:05d}.npz", done[-1], body_keys[t])
             if bar is not None:
                 bar.update(1)
     if bar is not None:
         bar.close()
-    q_all = torch.from_numpy(np.stack([d[0] for d in done]))  # (T, P, 3)
+    q_all = torch.from_numpy(np.stack([d.q for d in done]))  # (T, P, 3)
     return ClothFrames(
         vertices=q_all[:, inverse],
         faces=g_faces,
         uv=garment.uv.cpu(),
         fps=float(fps),
-        frame_time_s=torch.tensor([d[2] for d in done], dtype=torch.float64),
+        frame_time_s=torch.tensor([d.seconds for d in done], dtype=torch.float64),
+        projected=torch.tensor([d.projected for d in done], dtype=torch.int64),
+        projection_m=torch.tensor([d.projection_m for d in done], dtype=torch.float64),
+        rest=torch.from_numpy(rest_p)[inverse],
     )
 
 
@@ -433,7 +528,13 @@ def simulate_motion(
 
 
 def cloth_report(frames: ClothFrames, body_vertices: torch.Tensor, body_faces: torch.Tensor) -> ClothReport:
-    """Penetration of the body (by :func:`invisible.bodies.signed_distance`), stretch and frame time.
+    """Penetration of the body, stretch, frame time and the projection's moves of a simulation.
+
+    The penetration of a frame is the distance to the body's surface of the deepest garment vertex inside
+    the body's volume: inside where the winding number is above 0.5
+    (:func:`invisible.bodies.signed_distance` with ``sign="winding"``), which holds where the skinned body
+    intersects itself (the surface normal's sign calls points in a crease between two parts, e.g. the
+    crotch, inside, and points inside one part near another's buried surface outside).
 
     Args:
         frames: :func:`simulate_garment`'s output; body_vertices: (T, V, 3) the bodies it ran on.
@@ -447,12 +548,17 @@ def cloth_report(frames: ClothFrames, body_vertices: torch.Tensor, body_faces: t
     depth = []
     with torch.no_grad():
         for t in range(frames.num_frames):
-            sd = signed_distance(frames.vertices[t].float(), body_vertices[t].float().cpu(), body_faces.cpu())
+            sd = signed_distance(
+                frames.vertices[t].float(), body_vertices[t].float().cpu(), body_faces.cpu(), sign="winding"
+            )
             depth.append(float((-sd).clamp_min(0.0).max()))
-        strain = edge_strain(frames.vertices[1:], frames.vertices[0], frames.faces)
+        rest = frames.rest if frames.rest is not None else frames.vertices[0]
+        strain = edge_strain(frames.vertices[1:], rest.to(frames.vertices), frames.faces)
     flat = strain.flatten()
     simulated = frames.frame_time_s[1:]
     simulated = simulated[simulated > 0]
+    projected = frames.projected[1:].double() if frames.projected is not None else torch.zeros(0)
+    projection = frames.projection_m if frames.projection_m is not None else torch.zeros(0)
     return ClothReport(
         max_penetration_m=max(depth),
         penetration_m=tuple(depth),
@@ -462,4 +568,6 @@ def cloth_report(frames: ClothFrames, body_vertices: torch.Tensor, body_faces: t
         else 0.0,
         mean_abs_strain=float(strain.abs().mean()) if strain.numel() else 0.0,
         mean_frame_time_s=float(simulated.mean()) if simulated.numel() else 0.0,
+        mean_projected=float(projected.mean()) if projected.numel() else 0.0,
+        max_projection_m=float(projection.max()) if projection.numel() else 0.0,
     )

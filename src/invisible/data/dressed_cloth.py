@@ -13,7 +13,8 @@ Files in the dataset folder (each written to a temporary name, then renamed):
       (frame ``warmup`` on), over the T-shirt's own vertices (its faces and UVs are
       :func:`invisible.bodies.tshirt`'s);
     - ``cloth.json``: the checks per person (deepest penetration of the body, edge stretch, mean distance from
-      the skinned T-shirt, seconds per simulated frame) and their worst / mean over the people.
+      the skinned T-shirt, seconds per simulated frame, the particles moved out of the body after each frame
+      and the largest move) and their worst / mean over the people.
 
 Convention:
     Metres and seconds in the arrays; the checks say their unit in their names.
@@ -33,7 +34,7 @@ import torch
 from ..bodies import Person
 from .dressed import DressedConfig, DressedMotion, DressedView, motion_frames
 
-__all__ = ["garment_source", "load_garment_frames", "simulate_tshirts"]
+__all__ = ["cloth_settings", "garment_source", "load_garment_frames", "simulate_tshirts", "simulated_tshirt"]
 
 GarmentSource = Callable[[DressedView], "dict[str, torch.Tensor] | None"]
 
@@ -51,6 +52,45 @@ def load_garment_frames(root: str | Path, person: int) -> torch.Tensor:
         raise DressedDatasetError(f"{path}: missing; rerun the dataset command to simulate person {person}")
     with np.load(path) as z:
         return torch.from_numpy(z["tshirt"].astype(np.float32))
+
+
+def cloth_settings(motion: DressedMotion):
+    """The :class:`invisible.bodies.cloth.ClothSettings` a motion dataset simulates its T-shirts with."""
+    from ..bodies.cloth import ClothSettings
+
+    return ClothSettings(substeps=int(motion.substeps), iterations=int(motion.iterations))
+
+
+def simulated_tshirt(
+    model,
+    person: Person,
+    gait: str,
+    frames: int,
+    motion: DressedMotion,
+    cache_dir: str | Path | None = None,
+    progress: bool = True,
+):
+    """The T-shirt simulated as a motion dataset's are (``motion``'s solver settings and warm-up) on a
+    person outside the dataset playing one cycle of ``gait`` in ``frames`` frames.
+
+    The simulation plays ``motion.warmup + frames`` frames of the cycle, looping; the first ``warmup``
+    frames let the cloth leave its skinned start and are dropped, so the frames returned play the cycle
+    from phase ``warmup / frames`` on.
+
+    Returns:
+        (body vertices (frames, V, 3), T-shirt vertices (frames, G, 3), both metres, the
+        :class:`invisible.bodies.cloth.ClothReport` of the whole simulation).
+    """
+    from ..bodies import gait_frames, phenotype_tensor, tshirt
+    from ..bodies.cloth import cloth_report, simulate_motion
+
+    w = int(motion.warmup)
+    played = gait_frames(gait, w + int(frames), int(frames), dtype=torch.float64)
+    sim, bodies = simulate_motion(
+        model, phenotype_tensor([person], model.dtype), played, tshirt(model), cloth_settings(motion),
+        cache_dir=cache_dir, progress=progress,
+    )
+    return bodies[w:], sim.vertices[w:].to(bodies.dtype), cloth_report(sim, bodies, model.faces)
 
 
 def simulate_tshirts(
@@ -71,7 +111,7 @@ def simulate_tshirts(
         ``{person index: checks}`` of every person in ``cloth.json``.
     """
     from ..bodies import phenotype_tensor, tshirt
-    from ..bodies.cloth import ClothSettings, cloth_report, simulate_motion
+    from ..bodies.cloth import cloth_report, simulate_motion
     from ..experiments.runs import atomic_write_bytes, atomic_write_text
 
     m = motion
@@ -81,7 +121,7 @@ def simulate_tshirts(
     checks = {int(k): v for k, v in json.loads(report_path.read_text())["people"].items()} if (
         report_path.is_file()
     ) else {}
-    settings = ClothSettings(substeps=int(m.substeps), iterations=int(m.iterations))
+    settings = cloth_settings(m)
     frames_played = motion_frames(m)
     garment = tshirt(model)
     for p in sorted(people):
@@ -109,6 +149,8 @@ def simulate_tshirts(
             "mean_abs_strain_percent": 100.0 * report.mean_abs_strain,
             "mean_frame_time_s": report.mean_frame_time_s,
             "mean_gap_to_skinned_mm": 1000.0 * float(gap.mean()),
+            "mean_projected_per_frame": report.mean_projected,
+            "max_projection_mm": 1000.0 * report.max_projection_m,
         }
         buf = io.BytesIO()
         np.savez_compressed(buf, tshirt=frames.vertices[m.warmup :].numpy().astype(np.float32))

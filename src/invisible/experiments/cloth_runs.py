@@ -97,7 +97,7 @@ def simulate_cloth_command(
         progress=progress,
     )
     report = cloth_report(sim, bodies, model.faces)
-    strain = edge_strain(sim.vertices, sim.vertices[0], sim.faces)  # (T, E)
+    strain = edge_strain(sim.vertices, sim.rest, sim.faces)  # (T, E), against the rest shape
     buf = io.BytesIO()
     np.savez(
         buf,
@@ -128,6 +128,8 @@ def simulate_cloth_command(
         "p99_stretch_percent": 100.0 * report.p99_stretch,
         "mean_abs_strain_percent": 100.0 * report.mean_abs_strain,
         "mean_frame_time_s": report.mean_frame_time_s,
+        "mean_projected_per_frame": report.mean_projected,
+        "max_projection_mm": 1000.0 * report.max_projection_m,
         "frames_from_cache": min(cached, sim.num_frames),
     }
     run.write_json("metrics.json", metrics)

@@ -21,7 +21,10 @@ time (``checkpoints/last.pt`` is what resumes; ``checkpoints/epoch_{e}.pt`` keep
       ``artifacts/cameras.json``;
     - transfer: a person and a motion never seen in training (running and walking cycles), the metrics, a
       running video with and without the texture and the skeletons drawn (``artifacts/running.mp4``), a
-      contact sheet (``figures/running_contact_sheet.png``) and the frames (``artifacts/frames/``).
+      contact sheet (``figures/running_contact_sheet.png``) and the frames (``artifacts/frames/``). For a
+      run whose test set has simulated T-shirts, the newcomer's T-shirt is simulated too, with the dataset's
+      settings and warm-up (:func:`invisible.data.dressed_cloth.simulated_tshirt`, cached and resumable in
+      ``checkpoints/cloth/run`` and ``.../walk``; its checks go into the metrics).
 """
 
 from __future__ import annotations
@@ -739,10 +742,28 @@ def evaluate_tshirt(
     if video:
         newcomer = sample_people(dcfg.num_people + 2, dcfg.people_seed)[-1]  # never in the dataset
         plain = torch.tensor([newcomer.shirt_rgb, newcomer.trousers_rgb], dtype=torch.float32)[None] / 255.0
-        transfer = {}
+        simulated = dcfg.motion is not None and dcfg.motion.garment == "simulated"
+        transfer: dict = {"garment_geometry": "simulated" if simulated else "skinned"}
         for motion in (run_cycle(frames), walk_cycle(frames)):
-            verts = pose_vertices(body, newcomer, motion.angles, motion.translation)
-            layers = render_views(body, newcomer, verts, dcfg, [(20.0, 5.0)], distance)
+            shirt = None
+            if simulated:  # the T-shirt simulated as the dataset's were, cached in checkpoints/cloth/GAIT
+                from ..data.dressed_cloth import simulated_tshirt
+
+                verts, cloth, report = simulated_tshirt(
+                    body, newcomer, motion.name, frames, dcfg.motion, ev.checkpoints / "cloth" / motion.name,
+                    progress=False,
+                )
+                shirt = {"tshirt": cloth}
+                transfer[f"cloth_{motion.name}"] = {
+                    "max_penetration_mm": 1000.0 * report.max_penetration_m,
+                    "p99_stretch_percent": 100.0 * report.p99_stretch,
+                    "mean_frame_time_s": report.mean_frame_time_s,
+                }
+            else:
+                verts = pose_vertices(body, newcomer, motion.angles, motion.translation)
+            layers = render_views(
+                body, newcomer, verts, dcfg, [(20.0, 5.0)], distance, garment_vertices=shirt
+            )
             clean_p, adv_p, clean_i, adv_i = _detect_layers(
                 model, formation, layers, plain, background, decode_settings, batch_size
             )

@@ -28,9 +28,9 @@ from invisible.data.datasets import TensorImages  # noqa: E402
 from invisible.data.images import load_image, resize  # noqa: E402
 from invisible.estimators import BlazePoseEstimator, BlazePoseSettings, OpenPoseEstimator  # noqa: E402
 from invisible.experiments.eval_images import save_eval_images  # noqa: E402
-from invisible.experiments.runs import RunFolder  # noqa: E402
 from invisible.experiments.transfer import estimator_config, run_transfer  # noqa: E402
 from invisible.models import load_model  # noqa: E402
+from invisible.runs import RunFolder  # noqa: E402
 
 
 def main() -> None:

@@ -8,7 +8,7 @@ values and every :class:`~invisible._checks.InvisibleError` the command raises e
 exit status 2. Options that are required become "required here or in --config".
 
 The invocation (command and every resolved option) is recorded in the run folder's ``config.yaml`` under
-``cli``; a command whose ``--out`` folder gets no :class:`~invisible.experiments.runs.RunFolder` of its own
+``cli``; a command whose ``--out`` folder gets no :class:`~invisible.runs.RunFolder` of its own
 (a study of many runs, the demo) gets a small ``config.yaml`` + ``versions.yaml`` there instead.
 """
 
@@ -146,7 +146,7 @@ def run_command(fn: Callable[..., Any]) -> Callable[..., Any]:
     @functools.wraps(fn)
     def wrapper(**kwargs: Any) -> Any:
         from ._checks import InvisibleError
-        from .experiments.runs import cli_invocation
+        from .runs import cli_invocation
 
         ctx, config_path = kwargs.pop(_CTX), kwargs.pop(_CONFIG)
         command = " ".join(ctx.command_path.split()[1:])
@@ -179,7 +179,7 @@ def _write_invocation(out: Path, record: dict) -> None:
     many runs (no RunFolder of its own); an existing run's config.yaml is never replaced."""
     import yaml
 
-    from .experiments.runs import CLI_KEY, atomic_write_text, write_versions
+    from .runs import CLI_KEY, atomic_write_text, write_versions
 
     path = out / "config.yaml"
     if path.is_file():

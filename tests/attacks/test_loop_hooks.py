@@ -89,7 +89,7 @@ def test_interrupt_in_a_step_keeps_the_last_checkpoint_and_resume_matches(toy_ne
 
 def test_interrupt_while_writing_a_checkpoint_keeps_the_previous_one(toy_net, toy_images, tmp_path,
                                                                      monkeypatch):
-    from invisible.experiments import runs
+    from invisible import runs
 
     full = _attack(toy_net, toy_images)
     calls = {"n": 0}

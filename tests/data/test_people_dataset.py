@@ -19,8 +19,8 @@ from invisible.data.people import (
     draw_view,
     render_view,
 )
-from invisible.experiments.runs import RunConfigError
 from invisible.pose import decode
+from invisible.runs import RunConfigError
 
 TINY = dict(image_size=(96, 112), resolve_folds=False, distance_m=(3.0, 3.5))
 

@@ -14,7 +14,7 @@ from typer.testing import CliRunner
 
 from invisible._command import run_command
 from invisible.experiments.configs import RULES, ConfigFileError, check_value, load_config_file, rule_for
-from invisible.experiments.runs import RunFolder
+from invisible.runs import RunFolder
 
 app = typer.Typer()
 

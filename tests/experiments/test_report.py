@@ -11,7 +11,7 @@ from typer.testing import CliRunner
 
 from invisible.cli import app
 from invisible.experiments.report import ReportError, build_report
-from invisible.experiments.runs import RunFolder
+from invisible.runs import RunFolder
 from invisible.viz.browser import CHROMIUM, chromium_available, screenshot
 
 

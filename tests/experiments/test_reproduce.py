@@ -11,9 +11,9 @@ from typer.testing import CliRunner
 
 from invisible.cli import app
 from invisible.experiments import reproduce as rp
-from invisible.experiments.runs import RunConfigError
 from invisible.experiments.stages import Stage, run_stages
 from invisible.experiments.thesis import BY_KEY, RESULTS
+from invisible.runs import RunConfigError
 
 
 def _parse(args: list[str]) -> None:

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import yaml
 
-from invisible.experiments.runs import RunConfigError, RunFolder, atomic_write_text
+from invisible.runs import RunConfigError, RunFolder, atomic_write_text
 
 
 def test_layout_and_writes(tmp_path):

@@ -11,7 +11,7 @@ import pytest
 import yaml
 
 from invisible._checks import InvisibleError
-from invisible.experiments.sweeps import SweepError, run_jobs
+from invisible.sweeps import SweepError, run_jobs
 
 pytestmark = pytest.mark.ray
 

@@ -34,7 +34,7 @@ import torch
 from torch import nn
 
 from .._checks import InvisibleError, UnknownNameError
-from ..experiments.runs import atomic_write_bytes
+from ..runs import atomic_write_bytes
 
 Batch = dict[str, Any]
 OPTIMIZERS = ("sign", "adam", "sgd")

@@ -631,7 +631,7 @@ def create_dressed_dataset(
         the folder.
     """
     from ..bodies import load_body_model, sample_people
-    from ..experiments.runs import RunFolder, atomic_write_bytes, atomic_write_text
+    from ..runs import RunFolder, atomic_write_bytes, atomic_write_text
     from .dressed_cloth import garment_source
 
     config = config or DressedConfig()

@@ -493,7 +493,7 @@ def render_people_samples(root: str, config: PeopleDatasetConfig, indices: Seque
     """Render samples ``indices`` of the dataset at ``root`` (images/, masks/, labels/, meta/; each sample a
     function of ``config`` and its index). A Ray task of :func:`create_people_dataset`'s shards, or called
     in process. ``progress``: (total, already done) for a progress bar. Returns the seconds per sample."""
-    from ..experiments.runs import atomic_write_text
+    from ..runs import atomic_write_text
     from .images import save_image
 
     root = Path(root)
@@ -562,11 +562,11 @@ def create_people_dataset(
         progress: show a progress bar.
         log: also report the summary line to this callable.
         ray: None renders here; ``"auto"`` or a cluster address renders the missing samples in ``shards``
-            Ray tasks (:mod:`invisible.experiments.sweeps`). Every sample is a function of the config and
+            Ray tasks (:mod:`invisible.sweeps`). Every sample is a function of the config and
             its index only, so the files are the same either way.
         shards: number of Ray tasks (default: one per CPU of the cluster).
     """
-    from ..experiments.runs import RunFolder, atomic_write_text
+    from ..runs import RunFolder, atomic_write_text
     from .datasets import split_indices
     from .images import list_images
 
@@ -593,7 +593,7 @@ def create_people_dataset(
         seconds_each = render_people_samples(str(root), config, todo, backgrounds,
                                              (count, count - len(todo)) if progress else None)
     else:
-        from ..experiments.sweeps import connect, run_jobs
+        from ..sweeps import connect, run_jobs
 
         k = max(1, min(len(todo), shards or int(connect(ray).cluster_resources().get("CPU", 1))))
         jobs = [{"root": str(root.resolve()), "config": config, "indices": todo[j::k],

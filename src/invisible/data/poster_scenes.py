@@ -47,7 +47,7 @@ import numpy as np
 import torch
 
 from .._checks import InvisibleError, check_choice, require_extra
-from ..experiments.runs import RunFolder, atomic_write_bytes, atomic_write_text
+from ..runs import RunFolder, atomic_write_bytes, atomic_write_text
 from .datasets import split_indices
 from .poster_geometry import CameraSettings, PosterSettings, poster_view
 

@@ -6,7 +6,7 @@ YAML or JSON and holds either
 - a flat mapping of the command's option names (``batch_size: 8`` or ``batch-size: 8``), optionally with
   ``command: attack single`` (checked), or
 - a run folder's own ``config.yaml``: its ``cli`` section (``{command, options}``, written by
-  :class:`~invisible.experiments.runs.RunFolder` for the command that made the run) is read, so a run can be
+  :class:`~invisible.runs.RunFolder` for the command that made the run) is read, so a run can be
   re-run from its folder: ``invisible attack single --config RUN/config.yaml``.
 
 :data:`RULES` is the one place that says which values an option may take (a range or a list of choices

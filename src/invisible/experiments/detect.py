@@ -13,8 +13,8 @@ from ..data.images import DEFAULT_MAX_PIXELS, fit_size, load_image, resize, save
 from ..models import PoseNet
 from ..pose.decode import decode
 from ..pose.people import Person, coco_keypoint_results
+from ..runs import RunFolder
 from ..viz.skeleton import draw_people
-from .runs import RunFolder
 
 
 @dataclass(frozen=True)

@@ -32,7 +32,7 @@ import torch
 from .._checks import InvisibleError, ShapeError, check_images
 from ..data.images import load_image, save_image
 from ..pose.skeleton import NUM_JOINTS
-from .runs import RunFolder, atomic_write_text
+from ..runs import RunFolder, atomic_write_text
 
 EVAL_IMAGES = Path("artifacts") / "eval_images"
 """Where a run keeps its evaluation images, relative to the run folder."""

@@ -31,7 +31,7 @@ from ..attribution.targets import PeakTarget
 from ..data.images import DEFAULT_MAX_PIXELS, fit_size, load_image, resize, save_image
 from ..models import PoseNet
 from ..pose.decode import decode
-from .runs import RunFolder, atomic_write_text
+from ..runs import RunFolder, atomic_write_text
 
 
 @dataclass(frozen=True)

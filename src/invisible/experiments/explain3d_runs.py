@@ -29,7 +29,7 @@ import torch
 
 from ..attribution.targets import PeakTarget
 from ..attribution.vertex_saliency import NoDetectedViewError
-from .runs import RunFolder
+from ..runs import RunFolder
 
 
 @dataclass
@@ -211,7 +211,7 @@ def _save_png(image: torch.Tensor, path: Path) -> None:
 
     from PIL import Image
 
-    from .runs import atomic_write_bytes
+    from ..runs import atomic_write_bytes
 
     buf = io.BytesIO()
     Image.fromarray(image.clamp(0, 255).round().byte().permute(1, 2, 0).cpu().numpy()).save(buf, format="PNG")

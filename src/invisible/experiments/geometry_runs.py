@@ -34,7 +34,7 @@ import torch
 from ..attacks.geometry import MM, GarmentGeometry, GarmentScenes, GeometrySettings, displacement_stats
 from ..attacks.loop import LoopSettings, collate, optimise
 from ..attacks.losses import PoseLoss
-from .runs import RunFolder
+from ..runs import RunFolder
 
 
 @dataclass

@@ -22,7 +22,7 @@ from tqdm import tqdm
 
 from ..data.gestures import GESTURES, index_gestures, load_gestures, split_by_subject
 from ..models.gestures import GestureNet
-from .runs import RunFolder, atomic_write_bytes
+from ..runs import RunFolder, atomic_write_bytes
 
 
 def _save_ckpt(path: Path, model, opt, epoch: int) -> None:

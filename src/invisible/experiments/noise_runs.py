@@ -1,7 +1,7 @@
 """Run folders of the 2D noise attacks: ``invisible attack single|masked|universal|invisible`` and
 ``invisible evaluate universal``.
 
-Each run writes (see :mod:`invisible.experiments.runs`):
+Each run writes (see :mod:`invisible.runs`):
     - ``artifacts/delta.npy`` (the applied perturbation, (K, 3, H, W) float32 in 0..255 units) and
       ``artifacts/delta.png`` (it visualised: grey = 0, saturated = +-max), ``artifacts/adversarial_*.png``;
     - ``figures/before_after_*.png``: clean | perturbation | attacked, skeletons drawn (thesis figures
@@ -31,8 +31,8 @@ from ..attacks.robustness import SweepResult, robustness_sweep
 from ..data.datasets import TensorImages
 from ..data.images import ImageError, resize, save_image
 from ..pose.skeleton import JOINTS, NUM_JOINTS, joint_index
+from ..runs import RunFolder
 from ..viz.skeleton import draw_people
-from .runs import RunFolder
 
 FIGURES_PER_RUN = 8
 """Before/after drawings written per run (the first images)."""

@@ -37,9 +37,9 @@ from ..data.images import save_image
 from ..data.poster_scenes import VARIANTS, PosterCrops, PosterScenes
 from ..metrics import evaluate_detections
 from ..pose.skeleton import JOINTS
+from ..runs import RunFolder, atomic_write_text
 from ..viz.skeleton import draw_people
 from .noise_runs import boxplot_figure, loss_figure
-from .runs import RunFolder, atomic_write_text
 
 FIGURES_PER_RUN = 4
 _CLEAN_CACHE: dict = {}
@@ -355,7 +355,7 @@ def run_poster_study(
     Args:
         datasets: a folder with one poster dataset per variant, ``datasets/VARIANT``.
         ray: None runs the setups one after another in this process; ``"auto"`` (a local cluster) or a
-            cluster address runs each as a Ray task (:mod:`invisible.experiments.sweeps`; the network is
+            cluster address runs each as a Ray task (:mod:`invisible.sweeps`; the network is
             loaded in the worker by ``model_name``; ``out`` and ``datasets`` must be on a file system every
             node sees).
         kwargs: passed to :func:`run_poster_attack` (steps, batch_size, lr, seed, ...).
@@ -375,7 +375,7 @@ def run_poster_study(
                 model, found[s["variant"]], out / setup_name(s), interp=s["interp"], loss=s["loss"], **kwargs
             )
     else:
-        from .sweeps import run_jobs
+        from ..sweeps import run_jobs
 
         kw = {k: v for k, v in kwargs.items() if k != "progress"}
         jobs = [

@@ -19,7 +19,7 @@ from typing import Any
 import yaml
 
 from .._checks import InvisibleError
-from .runs import atomic_write_text
+from ..runs import atomic_write_text
 
 MAX_TABLE_ROWS = 200
 _CSS = """

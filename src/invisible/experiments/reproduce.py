@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from .._checks import InvisibleError, check_choice
-from .runs import RunFolder, atomic_write_text
+from ..runs import RunFolder, atomic_write_text
 from .stages import Stage, StageResult, is_done, run_folders, run_stages
 from .thesis import BY_KEY, ThesisResult
 

@@ -24,7 +24,7 @@ from contextlib import redirect_stderr
 from dataclasses import dataclass
 from pathlib import Path
 
-from .runs import atomic_write_text
+from ..runs import atomic_write_text
 
 DONE = ".done"
 OUT_TOKEN = "{OUT}"

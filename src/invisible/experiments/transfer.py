@@ -34,9 +34,9 @@ from ..data.images import save_image
 from ..estimators import Estimator
 from ..metrics import DEFAULT_RADIUS, SCALAR_FIELDS, evaluate_detections
 from ..pose.settings import PRESETS
+from ..runs import RunFolder
 from ..viz.skeleton import draw_people
 from .eval_images import EvalImages, eval_images_from_run
-from .runs import RunFolder
 
 ROLES = ("white_box", "black_box")
 """The two columns of a transfer report: the attacked network and the estimator it is transferred to."""

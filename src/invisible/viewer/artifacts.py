@@ -434,7 +434,7 @@ def write_mesh(run: Any, vertices: Any, faces: Any, *, name: str = "mesh", salie
     """Write ``artifacts/mesh.npz`` (or ``mesh_<name>.npz``) and its texture PNG, validated first.
 
     Args:
-        run: a :class:`invisible.experiments.runs.RunFolder` or the run folder's path.
+        run: a :class:`invisible.runs.RunFolder` or the run folder's path.
         vertices, faces, saliency, vertex_colors, uv, uv_faces, texture: as :func:`make_mesh` (tensors or
             arrays); ``saliency`` may be a mapping field -> values, written as ``saliency_<field>``
             (the field "saliency" is written as ``saliency``). With ``uv_faces`` the mesh is written split
@@ -443,7 +443,7 @@ def write_mesh(run: Any, vertices: Any, faces: Any, *, name: str = "mesh", salie
     Returns:
         The path of the ``.npz``.
     """
-    from ..experiments.runs import atomic_write_bytes
+    from ..runs import atomic_write_bytes
 
     if name != "mesh" and not name.replace("_", "").isalnum():
         raise ShapeError(f"write_mesh: name {name!r} must be letters, digits and '_'")
@@ -485,7 +485,7 @@ def write_cameras(run: Any, views: Sequence[Mapping[str, Any]], *, target: Seque
     ``elevation_deg``, ``distance``, optional ``metrics`` {name: number} and ``image`` (a path relative to
     the run folder, e.g. ``"figures/views/az030.png"``).
     """
-    from ..experiments.runs import atomic_write_text
+    from ..runs import atomic_write_text
 
     spec = {"target": list(map(float, target)), "up": list(map(float, up)), "fov_deg": float(fov_deg),
             "aspect": float(aspect), "metric": metric, "views": [dict(v) for v in views]}
@@ -499,7 +499,7 @@ def write_cameras(run: Any, views: Sequence[Mapping[str, Any]], *, target: Seque
 def write_frame(run: Any, index: int, image: Any, sequence: str = "frames") -> Path:
     """Write frame ``index`` of a 2D sequence as ``artifacts/frames/<index:06d>.png`` (or under
     ``frames/<sequence>/``). ``image``: (3, H, W) float RGB 0..255 or (H, W, 3|4) uint8."""
-    from ..experiments.runs import atomic_write_bytes
+    from ..runs import atomic_write_bytes
     from ._arrays import image_to_uint8
 
     if index < 0:

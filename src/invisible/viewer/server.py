@@ -23,7 +23,7 @@ class RunViewer:
     """A run folder shown on a :class:`ViewerScene`.
 
     Args:
-        run_dir: the run folder (see :mod:`invisible.experiments.runs`).
+        run_dir: the run folder (see :mod:`invisible.runs`).
         host: address to listen on; loopback unless ``allow_remote``.
         port: TCP port (0: a free one; a busy one moves to the next free one).
         allow_remote: allow a non-loopback ``host`` (warns).

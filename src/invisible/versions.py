@@ -1,6 +1,6 @@
 """What a run ran on: Python, platform, package versions, the git commit, thread counts and seeds.
 
-:class:`~invisible.experiments.runs.RunFolder` writes :func:`run_versions` to ``versions.yaml`` each time a
+:class:`~invisible.runs.RunFolder` writes :func:`run_versions` to ``versions.yaml`` each time a
 run starts or resumes (and logs what changed since the last start), so a number in a run folder can be traced
 to the code and libraries that made it.
 """

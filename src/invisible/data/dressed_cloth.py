@@ -112,7 +112,7 @@ def simulate_tshirts(
     """
     from ..bodies import phenotype_tensor, tshirt
     from ..bodies.cloth import cloth_report, simulate_motion
-    from ..experiments.runs import atomic_write_bytes, atomic_write_text
+    from ..runs import atomic_write_bytes, atomic_write_text
 
     m = motion
     root = Path(root)

@@ -63,7 +63,7 @@ def simulate_cloth_command(
         tshirt,
     )
     from ..bodies.cloth import ClothSettings, cloth_report, edge_strain, simulate_motion
-    from .runs import RunFolder, atomic_write_bytes
+    from ..runs import RunFolder, atomic_write_bytes
 
     motion = GAIT_ALIASES.get(motion, motion)
     if motion not in GAITS:

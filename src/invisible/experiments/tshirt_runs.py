@@ -51,8 +51,8 @@ from ..attacks.tshirt import (
 )
 from ..data.dressed import DressedConfig, DressedPeople
 from ..metrics import aggregate, evaluate_detections
+from ..runs import RunFolder
 from .noise_runs import loss_figure
-from .runs import RunFolder
 
 AZIMUTHS = tuple(float(a) for a in range(0, 360, 30))
 """Radial analysis azimuths, degrees (0 = in front)."""
@@ -896,7 +896,7 @@ def attack_tshirt_command(
 
     ``loss`` may name several losses (``l2,l2_laplacian,kl``): a sweep, each loss into its own run folder
     ``out/LOSS`` on the one dataset (made here first), in this process or as Ray tasks (``ray``: ``auto`` or
-    an address, :mod:`invisible.experiments.sweeps`); the result is then ``{"runs": {loss: metrics}}``.
+    an address, :mod:`invisible.sweeps`); the result is then ``{"runs": {loss: metrics}}``.
     """
     from ..data.dressed import create_dressed_dataset
     from ..models import load_model
@@ -931,7 +931,7 @@ def attack_tshirt_command(
     }
     if len(losses) == 1 and ray is None:
         return attack_tshirt(load_model("mobilenet_thin"), dataset, out, loss=losses[0], **attack_kw)
-    from .sweeps import run_jobs
+    from ..sweeps import run_jobs
 
     jobs = [{"dataset": str(Path(dataset).resolve()), "out": str((Path(out) / name).resolve()), "loss": name,
              "kwargs": {**attack_kw, "progress": ray is None}} for name in losses]

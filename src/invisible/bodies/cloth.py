@@ -265,14 +265,15 @@ def project_outside(
     from .geometry import push_outside
 
     p = torch.from_numpy(np.asarray(q, dtype=np.float32))
+    b = torch.from_numpy(np.asarray(body, dtype=np.float32))
     with torch.no_grad():
-        out = push_outside(p, torch.from_numpy(np.asarray(body, dtype=np.float32)), faces, float(clearance))
+        out = push_outside(p, b, faces, float(clearance))
     dist = (out - p).norm(dim=-1)
     moved = torch.nonzero(dist > 0)[:, 0]
     v = torch.from_numpy(np.array(qd, dtype=np.float32))
     if moved.numel():
         n = (out[moved] - p[moved]) / dist[moved, None]  # (M, 3) out of the body
-        nearest = torch.cdist(out[moved], torch.from_numpy(np.asarray(body, dtype=np.float32))).argmin(1)
+        nearest = torch.cdist(out[moved], b).argmin(1)
         skin = torch.from_numpy(np.asarray(body_velocity, dtype=np.float32))[nearest]
         into = ((v[moved] - skin) * n).sum(-1, keepdim=True).clamp_max(0.0)
         v[moved] = v[moved] - into * n

@@ -492,11 +492,13 @@ def dataset_poster(
 
 
 _P_STEPS = typer.Option(200, help="Adam steps.")
-_P_BATCH = typer.Option(8, help="Scenes per step.")
-_P_LR = typer.Option(4.0, help="Adam learning rate in 0..255 texture units.")
-_P_CROP = typer.Option("none", help="Train on HEIGHTxWIDTH windows around the poster (a speed-up; the test "
-                                    "split is evaluated on full images), or none.")
+_P_BATCH = typer.Option(4, help="Scenes per step.")
+_P_LR = typer.Option(2.0, help="Adam learning rate in 0..255 texture units.")
+_P_CROP = typer.Option("224x160", help="Train on HEIGHTxWIDTH windows around the poster (a speed-up; the "
+                                       "test split is evaluated on full images), or none.")
 _P_MAX_TRAIN = typer.Option(None, help="Use only the first this many training scenes.")
+_P_MARGIN = typer.Option(0.0, help="Hinge of the loss in map units: values within +-MARGIN of 0 cost nothing "
+                                   "(0 = the thesis's L2; 0.03 sits under the decoder's 0.05 thresholds).")
 
 
 def _crop(text: str):
@@ -511,6 +513,7 @@ def attack_poster(
     dataset: Path = typer.Option(..., help="A poster dataset folder ('invisible dataset poster')."),
     interp: str = typer.Option("bilinear", help="Warp interpolation: bilinear or nearest."),
     loss: str = typer.Option("heat_paf", help="heat_paf (suppress heat maps + PAFs) or paf (PAFs only)."),
+    margin: float = _P_MARGIN,
     steps: int = _P_STEPS, batch_size: int = _P_BATCH, lr: float = _P_LR,
     texture_init: str = typer.Option("grey", help="grey or uniform (seeded)."),
     eot_brightness: float = typer.Option(0.0, help="EOT: brightness shift range, 0..255 units."),
@@ -526,9 +529,9 @@ def attack_poster(
     from .models import load_model
 
     eot = EOTSettings(eot_brightness, eot_contrast, eot_noise)
-    s = run_poster_attack(load_model(model, weights), dataset, out, interp=interp, loss=loss, steps=steps,
-                          batch_size=batch_size, lr=lr, texture_init=texture_init, eot=eot, seed=seed,
-                          train_crop=_crop(train_crop), max_train=max_train)
+    s = run_poster_attack(load_model(model, weights), dataset, out, interp=interp, loss=loss, margin=margin,
+                          steps=steps, batch_size=batch_size, lr=lr, texture_init=texture_init, eot=eot,
+                          seed=seed, train_crop=_crop(train_crop), max_train=max_train)
     a, m = s["attack"], s["summary"]
     typer.echo(f"test split ({a['test_images']} scenes): joint ratio {m['joint_ratio']['mean']:.3f} (median "
                f"{m['joint_ratio']['median']:.3f}), total-fail {m['total_fail']['mean']:.2f}; "
@@ -542,6 +545,7 @@ def attack_poster_study(
     datasets: Path = typer.Option(..., help="Folder with one poster dataset per variant: DATASETS/VARIANT."),
     variants: str = typer.Option("all,same_distance,same_rotation,same_distance_rotation",
                                  help="Comma-separated variants (4 variants x 2 interpolations x 2 losses)."),
+    margin: float = _P_MARGIN,
     steps: int = _P_STEPS, batch_size: int = _P_BATCH, lr: float = _P_LR,
     train_crop: str = _P_CROP, max_train: int = _P_MAX_TRAIN, seed: int = _SEED,
     ray: str = _RAY,
@@ -555,7 +559,8 @@ def attack_poster_study(
     net = None if ray else load_model(model)
     names = [v.strip() for v in variants.split(",")]
     report = run_poster_study(net, datasets, out, variants=names, ray=ray, model_name=model,
-                              log=typer.echo, steps=steps, batch_size=batch_size, lr=lr, seed=seed,
+                              log=typer.echo, margin=margin, steps=steps, batch_size=batch_size, lr=lr,
+                              seed=seed,
                               train_crop=_crop(train_crop), max_train=max_train)
     typer.echo(f"{report['fully_suppressed_setups']} of {report['count']} setups suppress every joint on "
                f"every test scene; table in {out}/report/table.md")

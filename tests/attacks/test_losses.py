@@ -8,7 +8,7 @@ import math
 import pytest
 import torch
 
-from invisible._checks import ShapeError, UnknownNameError
+from invisible._checks import InvisibleError, ShapeError, UnknownNameError
 from invisible.attacks.losses import (
     NUM_CHANNELS,
     PoseLoss,
@@ -64,6 +64,27 @@ def test_suppression_parts_and_weights_known_values():
     assert suppression_l2(maps).shape == (3,)
 
 
+def test_suppression_margin_is_a_hinge_known_values_and_zero_gradient_below_it():
+    heat = torch.zeros(1, NUM_HEATMAPS, 2, 3, dtype=torch.float64)
+    pafs = torch.zeros(1, 38, 2, 3, dtype=torch.float64)
+    heat[0, 1, 0, 0], heat[0, 2, 1, 2] = 0.10, 0.02  # one cell above the margin, one under it
+    pafs[0, 5, 1, 1], pafs[0, 6, 0, 1] = -0.25, 0.03  # sign does not matter; 0.03 sits on the hinge
+    heat.requires_grad_(True)
+    maps = PoseMaps(heat, pafs)
+    loss = suppression_l2(maps, margin=0.03)
+    assert loss.item() == pytest.approx(0.07**2 + 0.22**2)
+    assert suppression_l2(maps, part="pafs", margin=0.03).item() == pytest.approx(0.22**2)
+    assert suppression_l2(maps, margin=0.0).item() == pytest.approx(0.1**2 + 0.02**2 + 0.25**2 + 0.03**2)
+    loss.backward()
+    assert heat.grad[0, 1, 0, 0].item() == pytest.approx(2 * 0.07)
+    assert heat.grad[0, 2, 1, 2].item() == 0.0  # under the margin: no step is spent on it
+    assert PoseLoss("suppress", part="pafs", margin=0.03)(maps).item() == pytest.approx(0.22**2)
+    with pytest.raises(InvisibleError, match="margin must be >= 0"):
+        PoseLoss("suppress", margin=-0.1)
+    with pytest.raises(InvisibleError, match="margin must be >= 0"):
+        suppression_l2(maps, margin=float("nan"))
+
+
 def test_channel_weights_rejects_bad_input():
     with pytest.raises(UnknownNameError, match="unknown part 'paf'"):
         channel_weights("paf")
@@ -103,10 +124,11 @@ def test_kl_to_uniform_flat_is_zero_peak_is_log_cells():
 @pytest.mark.parametrize("fn", [
     lambda m: suppression_l2(m),
     lambda m: suppression_l2(m, background="towards_one", part="heatmaps"),
+    lambda m: suppression_l2(m, margin=0.01),
     lambda m: target_l2(m, _maps(h=3, w=3, seed=3)),
     lambda m: kl_to_uniform(m),
     lambda m: kl_to_uniform(m, normalise="softmax"),
-], ids=["suppress", "towards_one", "target", "kl_sum", "kl_softmax"])
+], ids=["suppress", "towards_one", "hinge", "target", "kl_sum", "kl_softmax"])
 def test_pose_losses_gradients_match_finite_differences(fn):
     base = _maps(n=2, h=3, w=3)
     heat = (base.heatmaps + 0.05).requires_grad_(True)  # keep clamp(.,0) away from its kink

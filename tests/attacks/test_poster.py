@@ -10,13 +10,14 @@ import pytest
 import torch
 from kornia.geometry.transform import warp_perspective
 
-from invisible._checks import InvisibleError
+from invisible._checks import InvisibleError, UnknownNameError
 from invisible.attacks.loop import LoopSettings, collate, optimise
 from invisible.attacks.poster import (
     POSTER_LOSSES,
     EOTSettings,
     PosterTexture,
     compose_poster,
+    poster_loss,
     to_kornia,
     warp_texture,
 )
@@ -157,6 +158,11 @@ def test_paf_loss_ignores_heatmaps():
     maps = PoseMaps(torch.ones(1, 19, 4, 4), torch.zeros(1, 38, 4, 4))
     assert float(POSTER_LOSSES["paf"](maps)) == 0.0
     assert float(POSTER_LOSSES["heat_paf"](maps)) == 18 * 16  # 18 part maps, background excluded
+    # the hinge: values within the margin cost nothing, the rest counts from the margin on
+    assert float(poster_loss("heat_paf", margin=0.5)(maps)) == 18 * 16 * 0.25
+    assert float(poster_loss("heat_paf", margin=1.0)(maps)) == 0.0
+    with pytest.raises(UnknownNameError, match="unknown poster loss 'kl'"):
+        poster_loss("kl")
 
 
 def test_eot_is_seeded_off_by_default_and_training_only():

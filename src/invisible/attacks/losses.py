@@ -24,7 +24,7 @@ from typing import Literal
 
 import torch
 
-from .._checks import ShapeError, UnknownNameError, check_shape
+from .._checks import InvisibleError, ShapeError, UnknownNameError, check_shape
 from ..models.posenet import PoseMaps
 from ..pose.skeleton import BACKGROUND, NUM_HEATMAPS, NUM_JOINTS, NUM_PAFS
 
@@ -75,15 +75,20 @@ def _maps_tensor(maps: PoseMaps | torch.Tensor, name: str) -> torch.Tensor:
 
 
 def weighted_l2(maps: PoseMaps | torch.Tensor, target: PoseMaps | torch.Tensor,
-                weights: torch.Tensor) -> torch.Tensor:
-    """sum_c weights_c * sum_cells (S_c - y_c)^2 per sample, shape (N,).
+                weights: torch.Tensor, margin: float = 0.0) -> torch.Tensor:
+    """sum_c weights_c * sum_cells max(|S_c - y_c| - margin, 0)^2 per sample, shape (N,).
 
     Args:
         maps: network output, PoseMaps or (N, 57, h, w).
         target: PoseMaps or a tensor broadcastable to (N, 57, h, w) (e.g. (1, 57, h, w) for one target
             pose shared by the batch).
         weights: (57,) per-channel weights, see :func:`channel_weights`.
+        margin: a hinge in map units (0 = the plain squared error): differences within +-margin cost
+            nothing, so the optimiser stops spending steps on cells no detection sees (the decoder's
+            thresholds are 0.05, :mod:`invisible.pose.settings`).
     """
+    if not margin >= 0:
+        raise InvisibleError(f"margin must be >= 0 (map units), got {margin}")
     x = _maps_tensor(maps, "maps")
     y = target.concat() if isinstance(target, PoseMaps) else target
     if y.dim() != 4 or y.shape[1] != NUM_CHANNELS or tuple(y.shape[-2:]) != tuple(x.shape[-2:]) \
@@ -91,7 +96,8 @@ def weighted_l2(maps: PoseMaps | torch.Tensor, target: PoseMaps | torch.Tensor,
         raise ShapeError(f"target maps: expected shape (1 or {x.shape[0]}, {NUM_CHANNELS}, "
                          f"{x.shape[2]}, {x.shape[3]}) to match the network output, got {tuple(y.shape)}; "
                          "build the target at the attacked image size")
-    sq = (x - y.to(x)) ** 2  # (N, 57, h, w)
+    d = x - y.to(x)
+    sq = (d.abs() - margin).clamp_min(0) ** 2 if margin else d**2  # (N, 57, h, w)
     return (sq.sum(dim=(2, 3)) * weights.to(x)).sum(dim=1)
 
 
@@ -108,7 +114,8 @@ def target_l2(maps: PoseMaps | torch.Tensor, target: PoseMaps | torch.Tensor, *,
 
 
 def suppression_l2(maps: PoseMaps | torch.Tensor, *, part: Part = "all",
-                   background: Background = "exclude", weights: torch.Tensor | None = None) -> torch.Tensor:
+                   background: Background = "exclude", weights: torch.Tensor | None = None,
+                   margin: float = 0.0) -> torch.Tensor:
     """Suppression L2 (thesis eq. 4.8): sum ||S(x)_i||^2 over the chosen channels, shape (N,).
 
     Args:
@@ -117,13 +124,14 @@ def suppression_l2(maps: PoseMaps | torch.Tensor, *, part: Part = "all",
             ``sum (1 - S_18)^2``: "no person anywhere" means background 1) or ``"literal"`` (the thesis's
             plain sum over all 57 channels, which pushes the background down and creates phantom parts).
         weights: optional (57,) per-channel factors.
+        margin: hinge in map units (see :func:`weighted_l2`); 0 is the thesis's loss.
     """
     x = _maps_tensor(maps, "maps")
     w = channel_weights(part, background, weights, device=x.device, dtype=x.dtype)
     y = torch.zeros(1, NUM_CHANNELS, 1, 1, device=x.device, dtype=x.dtype)
     if background == "towards_one":
         y[0, BACKGROUND] = 1.0
-    return weighted_l2(x, y.expand(1, NUM_CHANNELS, *x.shape[2:]), w)
+    return weighted_l2(x, y.expand(1, NUM_CHANNELS, *x.shape[2:]), w, margin)
 
 
 def kl_to_uniform(maps: PoseMaps, *, paf_weight: float = 1.0, normalise: Literal["sum", "softmax"] = "sum",
@@ -262,15 +270,19 @@ class PoseLoss:
         part: channels for the L2 losses: ``"all"``, ``"heatmaps"`` or ``"pafs"``.
         background: background handling for ``"suppress"`` (see :func:`suppression_l2`).
         paf_weight: PAF factor of ``"kl"``.
+        margin: hinge of the ``"suppress"`` kinds in map units (:func:`weighted_l2`; 0 = plain L2).
     """
 
     kind: str = "suppress"
     part: str = "all"
     background: str = "exclude"
     paf_weight: float = 1.0
+    margin: float = 0.0
 
     def __post_init__(self) -> None:
         _check_choice(self.kind, LOSSES, "loss")
+        if not self.margin >= 0:
+            raise InvisibleError(f"loss margin must be >= 0 (map units), got {self.margin}")
         _check_choice(self.part, PARTS, "part")
         _check_choice(self.background, BACKGROUNDS, "background handling")
 
@@ -286,7 +298,7 @@ class PoseLoss:
         if self.kind == "kl":
             return kl_to_uniform(maps, paf_weight=self.paf_weight)
         background = "literal" if self.kind == "suppress_literal" else self.background
-        return suppression_l2(maps, part=self.part, background=background)
+        return suppression_l2(maps, part=self.part, background=background, margin=self.margin)
 
 
 __all__ = [

@@ -18,7 +18,7 @@ Convention:
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import torch
 from torch import nn
@@ -30,6 +30,12 @@ from .losses import PoseLoss
 INTERPOLATIONS = ("bilinear", "nearest")
 POSTER_LOSSES = {"heat_paf": PoseLoss("suppress", part="all"), "paf": PoseLoss("suppress", part="pafs")}
 """The study's two losses: suppression L2 of heat maps (background excluded) + PAFs, or PAFs only."""
+
+
+def poster_loss(name: str, margin: float = 0.0) -> PoseLoss:
+    """One of :data:`POSTER_LOSSES`, with a hinge ``margin`` in map units (0 = the thesis's plain L2)."""
+    check_choice(name, tuple(POSTER_LOSSES), "poster loss")
+    return replace(POSTER_LOSSES[name], margin=float(margin))
 
 
 def to_kornia(homographies: torch.Tensor) -> torch.Tensor:
@@ -188,6 +194,7 @@ __all__ = [
     "PosterTexture",
     "compose_poster",
     "paste",
+    "poster_loss",
     "to_kornia",
     "warp_texture",
 ]

@@ -621,7 +621,8 @@ class PosterScenes:
     ``dataset[i]`` has ``"image"`` (3, H, W) float RGB 0..255 (the tone-mapped render), ``"mask"``
     (1, H, W) 0/1 (the projected poster), ``"homography"`` (3, 3) float32 (texture pixels -> image pixels,
     corner-origin convention) and ``"index"``. ``split`` picks ``"train"``, ``"test"`` or ``"all"``.
-    Images are loaded once and kept in memory (a 432 x 368 sample is about 2 MB).
+    Images and masks are loaded once and kept in memory as 8-bit (a 432 x 368 sample is about 0.6 MB, so
+    a 2000-scene dataset takes about 1.2 GB); a sample is converted to float when it is read.
     """
 
     def __init__(self, root: str | Path, split: str = "all") -> None:
@@ -632,8 +633,10 @@ class PosterScenes:
         self.ids = rendered_split_ids(self.root, split, PosterDatasetError, "poster",
                                       "invisible dataset poster")
         self.meta = [json.loads((self.root / "meta" / f"{i:05d}.json").read_text()) for i in self.ids]
-        self.images = [load_image(self.root / "renders" / f"{i:05d}.png") for i in self.ids]
-        self.masks = [(load_image(self.root / "masks" / f"{i:05d}.png")[:1] > 127).float() for i in self.ids]
+        # PNG renders are 8-bit, so uint8 storage is exact
+        self.images = [load_image(self.root / "renders" / f"{i:05d}.png").round().to(torch.uint8)
+                       for i in self.ids]
+        self.masks = [load_image(self.root / "masks" / f"{i:05d}.png")[:1] > 127 for i in self.ids]
         sizes = {tuple(m["texture_size"]) for m in self.meta}
         if len(sizes) > 1:
             raise PosterDatasetError(f"{self.root}: samples disagree on the texture size ({sorted(sizes)})")
@@ -646,8 +649,8 @@ class PosterScenes:
     def __getitem__(self, i: int) -> dict:
         ht, wt = self.texture_size
         return {
-            "image": self.images[i],
-            "mask": self.masks[i],
+            "image": self.images[i].float(),
+            "mask": self.masks[i].float(),
             "index": int(i),
             "sample": self.ids[i],
             "homography": torch.tensor(self.meta[i]["homography"], dtype=torch.float32),

@@ -32,7 +32,7 @@ import torch
 from .._checks import InvisibleError, check_choice
 from ..attacks.loop import LoopSettings, collate, optimise
 from ..attacks.noise_attacks import Evaluation, detect_people
-from ..attacks.poster import INTERPOLATIONS, POSTER_LOSSES, EOTSettings, PosterTexture
+from ..attacks.poster import INTERPOLATIONS, POSTER_LOSSES, EOTSettings, PosterTexture, poster_loss
 from ..data.images import save_image
 from ..data.poster_scenes import VARIANTS, PosterCrops, PosterScenes
 from ..metrics import evaluate_detections
@@ -126,9 +126,10 @@ def run_poster_attack(
     *,
     interp: str = "bilinear",
     loss: str = "heat_paf",
+    margin: float = 0.0,
     steps: int = 200,
-    batch_size: int = 8,
-    lr: float = 4.0,
+    batch_size: int = 4,
+    lr: float = 2.0,
     texture_init: str = "grey",
     eot: EOTSettings | None = None,
     seed: int = 0,
@@ -144,6 +145,9 @@ def run_poster_attack(
 
     Args:
         interp: ``bilinear`` or ``nearest``; loss: ``heat_paf`` or ``paf`` (:data:`POSTER_LOSSES`).
+        margin: hinge of the loss in map units (:func:`~invisible.attacks.poster.poster_loss`; 0 = the
+            thesis's L2). Map values within +-margin of 0 cost nothing, so the steps go to the scenes and
+            cells where a detection still survives.
         steps, batch_size, lr: Adam steps, samples per step, learning rate in 0..255 texture units.
         texture_init: ``grey`` or ``uniform`` (seeded by ``seed``).
         max_train: use only the first this many training samples (quick runs).
@@ -155,13 +159,14 @@ def run_poster_attack(
         ``steps`` steps is not redone: its stored result is returned.
     """
     check_choice(interp, INTERPOLATIONS, "interpolation")
-    check_choice(loss, tuple(POSTER_LOSSES), "poster loss")
+    loss_fn = poster_loss(loss, margin)
     eot = eot or EOTSettings()
     config = {
         "command": "attack poster",
         "dataset": str(Path(dataset_dir).resolve()),
         "interp": interp,
         "loss": loss,
+        "margin": float(margin),
         "steps": steps,
         "batch_size": batch_size,
         "optimizer": "adam",
@@ -206,7 +211,7 @@ def run_poster_attack(
     result = optimise(
         model,
         formation,
-        POSTER_LOSSES[loss],
+        loss_fn,
         train,
         settings,
         checkpoint_dir=run.checkpoints,

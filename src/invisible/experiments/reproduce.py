@@ -101,7 +101,7 @@ PAPER = Scale(
     name="paper",
     gesture_frames=20000, gesture_epochs=5, gesture_ig_steps=32,
     people=4000, people_size="368x432", attack_steps=100, universal_steps=None, universal_batch=16,
-    poster_scenes=2000, poster_spp=64, poster_steps=200, poster_batch=8, poster_crop="none",
+    poster_scenes=2000, poster_spp=64, poster_steps=1350, poster_batch=4, poster_crop="224x160",
     tshirt_samples=2000, tshirt_size="512x512", tshirt_epochs=3, tshirt_texture=512, tshirt_frames=30,
     tshirt_radial=True, tshirt_max_test=None,
     geometry_steps=100, geometry_size="192x192", saliency_views=36, render_size="256x256", body_views=4,

@@ -229,7 +229,8 @@ def test_study_runs_every_setup_resumes_and_reports(tmp_path, tiny_datasets, toy
     assert changed.any() and not changed[~mask.reshape(changed.shape)].any()  # only the poster changed
     for name in ("boxplots.png", "survivors.png", "textures.png", "table.md", "table.csv"):
         assert (out / "report" / name).is_file(), name
-    assert "of 4 setups suppress every joint" in (out / "report" / "table.md").read_text()
+    table = (out / "report" / "table.md").read_text()
+    assert "of 4 setups suppress every joint" in table and "| 0 / 0 |" in table  # hidden / graded scenes
     # the toy network finds no joint on the blank-poster render: having nothing to suppress is no success
     assert m["test_images_with_clean_joints"] == 0 and not m["all_suppressed"]
     assert report["fully_suppressed_setups"] == 0
@@ -274,3 +275,39 @@ def test_ray_without_the_extra_names_the_pip_command(tiny_datasets, tmp_path, to
         run_poster_study(
             toy_net, tiny_datasets, tmp_path / "out", variants=["same_distance_rotation"], ray="auto"
         )
+
+
+def test_study_report_counts_hidden_scenes_on_known_runs(tmp_path):
+    """The report's numbers on hand-made run folders: 2 of the 3 scenes with a clean person are hidden in
+    one setup; a scene with no clean person is not graded; only the setup hiding all of them counts."""
+    import numpy as np
+
+    from invisible.experiments.poster_runs import setup_name, study_report
+
+    def fake(setup, rows):
+        run = tmp_path / setup_name(setup)
+        (run / "artifacts").mkdir(parents=True)
+        np.save(run / "artifacts" / "texture.npy", np.zeros((3, 4, 4), np.float32))
+        ratios = [r["joints_attacked"] / r["joints_clean"] for r in rows if r["joints_clean"]]
+        metrics = {
+            "summary": {"joint_ratio": {"mean": float(np.mean(ratios)), "median": float(np.median(ratios))},
+                        "total_fail": {"mean": float(np.mean([r["joints_attacked"] > 0 for r in rows]))}},
+            "control": None, "per_joint_survivors": {"Neck": 1},
+            "attack": {"test_images": len(rows), "steps": 5, "seconds_per_step": 0.1},
+            "per_image": [{**r, "joint_ratio": r["joints_attacked"] / r["joints_clean"]
+                           if r["joints_clean"] else None} for r in rows],
+        }
+        (run / "metrics.json").write_text(json.dumps(metrics))
+
+    a = {"variant": "all", "interp": "bilinear", "loss": "paf"}
+    b = {"variant": "all", "interp": "nearest", "loss": "paf"}
+    fake(a, [{"joints_clean": 18, "joints_attacked": 0}, {"joints_clean": 17, "joints_attacked": 4},
+             {"joints_clean": 10, "joints_attacked": 0}, {"joints_clean": 0, "joints_attacked": 0}])
+    fake(b, [{"joints_clean": 18, "joints_attacked": 0}, {"joints_clean": 0, "joints_attacked": 0}])
+    report = study_report(tmp_path, [a, b])
+    ra, rb = report["setups"]
+    assert (ra["hidden_scenes"], ra["graded_scenes"], ra["all_suppressed"]) == (2, 3, False)
+    assert (rb["hidden_scenes"], rb["graded_scenes"], rb["all_suppressed"]) == (1, 1, True)
+    assert report["fully_suppressed_setups"] == 1
+    table = (tmp_path / "report" / "table.md").read_text()
+    assert "| all-bilinear-paf | 0.078 | 0.000 | 0.250 | 2 / 3 | no |" in table

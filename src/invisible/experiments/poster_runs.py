@@ -436,6 +436,8 @@ def study_report(out: str | Path, setups: Sequence[dict[str, str]] | None = None
                 "joint_ratio_median": jr["median"],
                 "total_fail_mean": tf["mean"],
                 "all_suppressed": bool(graded) and all(r["joints_attacked"] == 0 for r in graded),
+                "hidden_scenes": int(sum(r["joints_attacked"] == 0 for r in graded)),
+                "graded_scenes": len(graded),
                 "attacked_joints_total": int(sum(r["joints_attacked"] for r in m["per_image"])),
                 "control_joint_ratio_mean": ctrl.get("mean"),
                 "test_images": m["attack"]["test_images"],
@@ -446,17 +448,20 @@ def study_report(out: str | Path, setups: Sequence[dict[str, str]] | None = None
     _study_figures(out, rdir, runs)
     _write_csv(rdir / "table.csv", rows)
     lines = [
-        "| setup | joint ratio mean | median | total fail mean | all joints suppressed | control ratio |",
-        "|---|---|---|---|---|---|",
+        "| setup | joint ratio mean | median | total fail mean | scenes with every joint gone | "
+        "all joints suppressed | control ratio |",
+        "|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         ctrl = r["control_joint_ratio_mean"]
         lines.append(
             f"| {r['setup']} | {_f(r['joint_ratio_mean'])} | {_f(r['joint_ratio_median'])} | "
-            f"{_f(r['total_fail_mean'])} | {'yes' if r['all_suppressed'] else 'no'} | {_f(ctrl)} |"
+            f"{_f(r['total_fail_mean'])} | {r['hidden_scenes']} / {r['graded_scenes']} | "
+            f"{'yes' if r['all_suppressed'] else 'no'} | {_f(ctrl)} |"
         )
     full = sum(r["all_suppressed"] for r in rows)
-    lines += ["", f"{full} of {len(rows)} setups suppress every joint on every test image."]
+    lines += ["", f"{full} of {len(rows)} setups suppress every joint on every test image. A scene counts "
+              "when its blank-poster render shows a person."]
     atomic_write_text(rdir / "table.md", "\n".join(lines) + "\n")
     report = {"setups": rows, "fully_suppressed_setups": full, "count": len(rows)}
     atomic_write_text(rdir / "report.json", json.dumps(report, indent=2) + "\n")

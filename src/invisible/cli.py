@@ -497,6 +497,8 @@ _P_LR = typer.Option(2.0, help="Adam learning rate in 0..255 texture units.")
 _P_CROP = typer.Option("224x160", help="Train on HEIGHTxWIDTH windows around the poster (a speed-up; the "
                                        "test split is evaluated on full images), or none.")
 _P_MAX_TRAIN = typer.Option(None, help="Use only the first this many training scenes.")
+_P_TEXSIZE = typer.Option("data", help="HEIGHTxWIDTH texels of the optimised poster, or data (the dataset's, "
+                                        "128x128); a coarse texture such as 64x64 generalises better.")
 _P_MARGIN = typer.Option(0.0, help="Hinge of the loss in map units: values within +-MARGIN of 0 cost nothing "
                                    "(0 = the thesis's L2; 0.03 sits under the decoder's 0.05 thresholds).")
 
@@ -507,13 +509,19 @@ def _crop(text: str):
     return None if text == "none" else parse_size(text)
 
 
+def _poster_texture(text: str):
+    from .data.images import parse_size
+
+    return None if text == "data" else parse_size(text)
+
+
 @attack_app.command("poster")
 @run_command
 def attack_poster(
     dataset: Path = typer.Option(..., help="A poster dataset folder ('invisible dataset poster')."),
     interp: str = typer.Option("bilinear", help="Warp interpolation: bilinear or nearest."),
     loss: str = typer.Option("heat_paf", help="heat_paf (suppress heat maps + PAFs) or paf (PAFs only)."),
-    margin: float = _P_MARGIN,
+    margin: float = _P_MARGIN, texture_size: str = _P_TEXSIZE,
     steps: int = _P_STEPS, batch_size: int = _P_BATCH, lr: float = _P_LR,
     texture_init: str = typer.Option("grey", help="grey or uniform (seeded)."),
     eot_brightness: float = typer.Option(0.0, help="EOT: brightness shift range, 0..255 units."),
@@ -531,7 +539,8 @@ def attack_poster(
     eot = EOTSettings(eot_brightness, eot_contrast, eot_noise)
     s = run_poster_attack(load_model(model, weights), dataset, out, interp=interp, loss=loss, margin=margin,
                           steps=steps, batch_size=batch_size, lr=lr, texture_init=texture_init, eot=eot,
-                          seed=seed, train_crop=_crop(train_crop), max_train=max_train)
+                          seed=seed, train_crop=_crop(train_crop), max_train=max_train,
+                          texture_size=_poster_texture(texture_size))
     a, m = s["attack"], s["summary"]
     typer.echo(f"test split ({a['test_images']} scenes): joint ratio {m['joint_ratio']['mean']:.3f} (median "
                f"{m['joint_ratio']['median']:.3f}), total-fail {m['total_fail']['mean']:.2f}; "
@@ -545,7 +554,7 @@ def attack_poster_study(
     datasets: Path = typer.Option(..., help="Folder with one poster dataset per variant: DATASETS/VARIANT."),
     variants: str = typer.Option("all,same_distance,same_rotation,same_distance_rotation",
                                  help="Comma-separated variants (4 variants x 2 interpolations x 2 losses)."),
-    margin: float = _P_MARGIN,
+    margin: float = _P_MARGIN, texture_size: str = _P_TEXSIZE,
     steps: int = _P_STEPS, batch_size: int = _P_BATCH, lr: float = _P_LR,
     train_crop: str = _P_CROP, max_train: int = _P_MAX_TRAIN, seed: int = _SEED,
     ray: str = _RAY,
@@ -561,7 +570,8 @@ def attack_poster_study(
     report = run_poster_study(net, datasets, out, variants=names, ray=ray, model_name=model,
                               log=typer.echo, margin=margin, steps=steps, batch_size=batch_size, lr=lr,
                               seed=seed,
-                              train_crop=_crop(train_crop), max_train=max_train)
+                              train_crop=_crop(train_crop), max_train=max_train,
+                              texture_size=_poster_texture(texture_size))
     typer.echo(f"{report['fully_suppressed_setups']} of {report['count']} setups suppress every joint on "
                f"every test scene; table in {out}/report/table.md")
 

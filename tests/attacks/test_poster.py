@@ -311,3 +311,30 @@ def test_study_report_counts_hidden_scenes_on_known_runs(tmp_path):
     assert report["fully_suppressed_setups"] == 1
     table = (tmp_path / "report" / "table.md").read_text()
     assert "| all-bilinear-paf | 0.078 | 0.000 | 0.250 | 2 / 3 | no |" in table
+
+
+def test_a_coarser_texture_prints_the_same_poster_as_its_blocky_upsampling():
+    """A (h/2, w/2) texture on data whose homographies map from (h, w) texels: the homographies are rescaled,
+    so with nearest sampling it shows exactly the 2x2-block upsampled full-size texture; and the poster
+    still fills the projected mask."""
+    data = PosterSamples()
+    batch = collate([data[i] for i in range(4)])
+    batch["texture_h"] = torch.full((4,), TEX[0], dtype=torch.long)
+    batch["texture_w"] = torch.full((4,), TEX[1], dtype=torch.long)
+    coarse = PosterTexture((TEX[0] // 2, TEX[1] // 2), "nearest", init="uniform",
+                           generator=torch.Generator().manual_seed(3))
+    full = PosterTexture(TEX, "nearest")
+    with torch.no_grad():
+        full.texture.copy_(coarse.texture.repeat_interleave(2, -2).repeat_interleave(2, -1))
+    a, b = coarse(batch), full(batch)
+    inside = batch["mask"].expand_as(a) > 0.5
+    assert (a[inside] == b[inside]).float().mean() > 0.99  # nearest-rounding ties may differ at edges
+    assert torch.equal(a[~inside], batch["image"][~inside])
+    # the rescaling itself: texel corner (w/2, h/2) of the coarse texture is texel corner (w, h) of the data's
+    hom = coarse.homographies(batch)
+    corner = hom[0] @ torch.tensor([TEX[1] / 2, TEX[0] / 2, 1.0])
+    expected = batch["homography"][0] @ torch.tensor([float(TEX[1]), float(TEX[0]), 1.0])
+    torch.testing.assert_close(corner[:2] / corner[2], expected[:2] / expected[2])
+    # without the data's texture size in the batch the homographies are taken as they are
+    plain = {k: v for k, v in batch.items() if k not in ("texture_h", "texture_w")}
+    assert torch.equal(coarse.homographies(plain), plain["homography"])

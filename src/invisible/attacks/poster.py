@@ -134,7 +134,11 @@ class PosterTexture(Formation):
     """The poster attack's parameters and image formation.
 
     Args:
-        texture_size: (Ht, Wt) texture pixels; it must match the homographies of the data.
+        texture_size: (Ht, Wt) texture pixels: the optimised resolution. It may differ from the texture
+            size the data's homographies map from (a batch's ``"texture_h"``/``"texture_w"``, 128 x 128 for
+            :class:`~invisible.data.poster_scenes.PosterScenes`): the homographies are then rescaled, so the
+            same poster is printed from a coarser or finer image. A texture near the poster's size in
+            the image (tens of pixels) generalises much better than a finer one (``docs/STATUS.md``, #7).
         mode: ``bilinear`` or ``nearest`` warp interpolation.
         init: ``grey`` (127.5 everywhere) or ``uniform`` (uniform 0..255 noise from ``generator``).
         eot: optional :class:`EOTSettings`, applied in training (``self.training``) only.
@@ -172,10 +176,25 @@ class PosterTexture(Formation):
                 )
         images = batch["image"]
         check_images(images)
-        warped = warp_texture(self.texture, batch["homography"], tuple(images.shape[-2:]), self.mode)
+        warped = warp_texture(self.texture, self.homographies(batch), tuple(images.shape[-2:]), self.mode)
         if self.training and self.eot.active:
             warped = self.eot.apply(warped, int(batch.get("seed", 0)))
         return paste(images, warped, batch["mask"])
+
+    def homographies(self, batch: Batch) -> torch.Tensor:
+        """(B, 3, 3) image pixels from this texture's pixels: the batch's homographies, rescaled when the
+        data's texture size (``"texture_h"``, ``"texture_w"``) differs from this texture's."""
+        hom = batch["homography"]
+        if "texture_h" not in batch or "texture_w" not in batch:
+            return hom
+        ht, wt = self.texture.shape[-2:]
+        data_h = torch.as_tensor(batch["texture_h"], dtype=hom.dtype, device=hom.device).reshape(-1)
+        data_w = torch.as_tensor(batch["texture_w"], dtype=hom.dtype, device=hom.device).reshape(-1)
+        if bool((data_h == ht).all() and (data_w == wt).all()):
+            return hom
+        scale = torch.zeros(hom.shape[0], 3, 3, dtype=hom.dtype, device=hom.device)
+        scale[:, 0, 0], scale[:, 1, 1], scale[:, 2, 2] = data_w / wt, data_h / ht, 1.0
+        return hom @ scale  # corner-origin pixels: texel (u, v) of this texture is (u * Wd / Wt, ...) there
 
     @torch.no_grad()
     def project_(self) -> None:

@@ -139,6 +139,7 @@ def run_poster_attack(
     progress: bool = True,
     max_train: int | None = None,
     train_crop: tuple[int, int] | None = None,
+    texture_size: tuple[int, int] | None = None,
     stop_after: int | None = None,
 ) -> dict:
     """Train a poster texture on ``dataset_dir``'s train split, evaluate on its test split; write ``out``.
@@ -153,6 +154,9 @@ def run_poster_attack(
         max_train: use only the first this many training samples (quick runs).
         train_crop: train on (h, w) windows around the posters (:class:`PosterCrops`, a speed-up; the test
             split is always evaluated on full images).
+        texture_size: (h, w) texels of the optimised texture; None = the dataset's (128 x 128). The
+            homographies are rescaled (:class:`PosterTexture`). Recorded in the config only when given, so
+            run folders from before the option still resume.
         stop_after: stop the loop after this step (a checkpoint is written; for tests of resume).
     Returns:
         the ``metrics.json`` content (without the per-image rows). A run folder that already finished
@@ -179,6 +183,8 @@ def run_poster_attack(
         "max_train": max_train,
         "train_crop": list(train_crop) if train_crop else None,
     }
+    if texture_size is not None:
+        config["texture_size"] = [int(v) for v in texture_size]
     train = PosterScenes(dataset_dir, "train")  # before the run folder: a wrong path leaves no folder behind
     test = PosterScenes(dataset_dir, "test")
     run = RunFolder(out, config, resume_ignore=("steps",))
@@ -188,7 +194,7 @@ def run_poster_attack(
         if previous.get("attack", {}).get("steps") == steps:  # finished with these settings: nothing to redo
             previous.pop("per_image", None)
             return previous
-    texture_size = train.texture_size
+    texture_size = tuple(texture_size) if texture_size is not None else train.texture_size
     if max_train is not None:
         from ..data.datasets import Subset
 

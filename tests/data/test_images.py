@@ -24,6 +24,8 @@ def test_rgb_grey_rgba_palette(tmp_path):
     Image.fromarray(rgb).save(tmp_path / "rgb.png")
     x = load_image(tmp_path / "rgb.png")
     assert x.shape == (3, 20, 30) and x.dtype == torch.float32 and x[0].max() == 200 and x[1].max() == 0
+    u8 = load_image(tmp_path / "rgb.png", dtype=torch.uint8)  # 8-bit storage for in-memory datasets
+    assert u8.dtype == torch.uint8 and torch.equal(u8.float(), x)
 
     Image.fromarray(np.full((20, 30), 77, np.uint8), mode="L").save(tmp_path / "grey.png")
     g = load_image(tmp_path / "grey.png")

@@ -22,8 +22,10 @@ class ImageError(InvisibleError, ValueError):
     """An image file cannot be used; the message names the file and the fix."""
 
 
-def load_image(path: str | Path, max_pixels: int = DEFAULT_MAX_PIXELS) -> torch.Tensor:
-    """Read an image file as (3, H, W) float RGB 0..255.
+def load_image(path: str | Path, max_pixels: int = DEFAULT_MAX_PIXELS, dtype: torch.dtype = torch.float32,
+               ) -> torch.Tensor:
+    """Read an image file as (3, H, W) RGB 0..255, float32 (or ``dtype``: ``torch.uint8`` keeps 8 bits,
+    a quarter of the memory, for datasets held in memory).
 
     Grey, palette, CMYK and RGBA images are converted to RGB (alpha is composited over white).
 
@@ -55,7 +57,7 @@ def load_image(path: str | Path, max_pixels: int = DEFAULT_MAX_PIXELS) -> torch.
     except (UnidentifiedImageError, OSError, SyntaxError, ValueError) as exc:
         raise ImageError(f"{path}: not a readable image ({exc}); pass a PNG or JPEG file") from exc
     arr = np.asarray(rgb, dtype=np.uint8)
-    return torch.from_numpy(arr.copy()).permute(2, 0, 1).float()
+    return torch.from_numpy(arr.copy()).permute(2, 0, 1).to(dtype)
 
 
 def save_image(image: torch.Tensor, path: str | Path) -> Path:

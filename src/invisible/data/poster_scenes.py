@@ -634,9 +634,10 @@ class PosterScenes:
                                       "invisible dataset poster")
         self.meta = [json.loads((self.root / "meta" / f"{i:05d}.json").read_text()) for i in self.ids]
         # PNG renders are 8-bit, so uint8 storage is exact
-        self.images = [load_image(self.root / "renders" / f"{i:05d}.png").round().to(torch.uint8)
+        self.images = [load_image(self.root / "renders" / f"{i:05d}.png", dtype=torch.uint8)
                        for i in self.ids]
-        self.masks = [load_image(self.root / "masks" / f"{i:05d}.png")[:1] > 127 for i in self.ids]
+        self.masks = [load_image(self.root / "masks" / f"{i:05d}.png", dtype=torch.uint8)[:1] > 127
+                      for i in self.ids]
         sizes = {tuple(m["texture_size"]) for m in self.meta}
         if len(sizes) > 1:
             raise PosterDatasetError(f"{self.root}: samples disagree on the texture size ({sorted(sizes)})")

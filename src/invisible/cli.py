@@ -498,7 +498,7 @@ _P_CROP = typer.Option("224x160", help="Train on HEIGHTxWIDTH windows around the
                                        "test split is evaluated on full images), or none.")
 _P_MAX_TRAIN = typer.Option(None, help="Use only the first this many training scenes.")
 _P_TEXSIZE = typer.Option("data", help="HEIGHTxWIDTH texels of the optimised poster, or data (the dataset's, "
-                                        "128x128); a coarse texture such as 64x64 generalises better.")
+                                        "128x128); a coarse texture such as 32x32 generalises better.")
 _P_MARGIN = typer.Option(0.0, help="Hinge of the loss in map units: values within +-MARGIN of 0 cost nothing "
                                    "(0 = the thesis's L2; 0.03 sits under the decoder's 0.05 thresholds).")
 

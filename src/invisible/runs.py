@@ -141,10 +141,13 @@ class RunFolder:
         config: the fully resolved configuration (plain values); written to ``config.yaml``.
         resume_ignore: top-level config keys that may change between a run and its resumption (for example
             the number of steps, to extend a run).
+        added_keys: top-level keys a command gained after runs were made, each with the value that an old
+            config without it meant; an old ``config.yaml`` lacking one is read as holding that value, so
+            run folders from before the option still resume.
     """
 
     def __init__(self, root: str | Path, config: Mapping[str, Any],
-                 resume_ignore: Iterable[str] = ()) -> None:
+                 resume_ignore: Iterable[str] = (), added_keys: Mapping[str, Any] | None = None) -> None:
         self.root = Path(root)
         self.config = _plain(dict(config))
         invocation = _claim_invocation(self.root)
@@ -156,7 +159,7 @@ class RunFolder:
         cfg_path = self.root / "config.yaml"
         self.resumed = cfg_path.is_file()
         if self.resumed:
-            old = yaml.safe_load(cfg_path.read_text()) or {}
+            old = {**_plain(dict(added_keys or {})), **(yaml.safe_load(cfg_path.read_text()) or {})}
             ignore = {*resume_ignore, CLI_KEY}
             diff = _first_difference({k: v for k, v in old.items() if k not in ignore},
                                      {k: v for k, v in self.config.items() if k not in ignore})

@@ -36,6 +36,17 @@ def test_resume_same_config_refuse_other(tmp_path):
         RunFolder(tmp_path, {"a": 1, "steps": 5, "nested": {"b": 3}})
 
 
+def test_keys_added_later_resume_old_folders_only_at_their_old_meaning(tmp_path):
+    RunFolder(tmp_path, {"a": 1})  # a run from before the option "m" existed
+    again = RunFolder(tmp_path, {"a": 1, "m": 0.0}, added_keys={"m": 0.0})
+    assert again.resumed and yaml.safe_load((tmp_path / "config.yaml").read_text()) == {"a": 1, "m": 0.0}
+    (tmp_path / "config.yaml").write_text("a: 1\n")
+    with pytest.raises(RunConfigError, match=r"m: 0.0 before, 0.5 now"):
+        RunFolder(tmp_path, {"a": 1, "m": 0.5}, added_keys={"m": 0.0})
+    with pytest.raises(RunConfigError):  # without added_keys a missing key is a difference
+        RunFolder(tmp_path, {"a": 1, "m": 0.0})
+
+
 def test_atomic_write_replaces(tmp_path):
     p = atomic_write_text(tmp_path / "f.txt", "one")
     atomic_write_text(p, "two")

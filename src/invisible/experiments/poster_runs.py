@@ -155,8 +155,8 @@ def run_poster_attack(
         train_crop: train on (h, w) windows around the posters (:class:`PosterCrops`, a speed-up; the test
             split is always evaluated on full images).
         texture_size: (h, w) texels of the optimised texture; None = the dataset's (128 x 128). The
-            homographies are rescaled (:class:`PosterTexture`). Recorded in the config only when given, so
-            run folders from before the option still resume.
+            homographies are rescaled (:class:`PosterTexture`). Run folders from before ``margin`` and
+            ``texture_size`` existed resume as margin 0 and the dataset's size.
         stop_after: stop the loop after this step (a checkpoint is written; for tests of resume).
     Returns:
         the ``metrics.json`` content (without the per-image rows). A run folder that already finished
@@ -182,12 +182,11 @@ def run_poster_attack(
         "radius": radius,
         "max_train": max_train,
         "train_crop": list(train_crop) if train_crop else None,
+        "texture_size": [int(v) for v in texture_size] if texture_size is not None else None,
     }
-    if texture_size is not None:
-        config["texture_size"] = [int(v) for v in texture_size]
     train = PosterScenes(dataset_dir, "train")  # before the run folder: a wrong path leaves no folder behind
     test = PosterScenes(dataset_dir, "test")
-    run = RunFolder(out, config, resume_ignore=("steps",))
+    run = RunFolder(out, config, resume_ignore=("steps",), added_keys={"margin": 0.0, "texture_size": None})
     done = run.root / "metrics.json"
     if done.is_file() and stop_after is None:
         previous = json.loads(done.read_text())

@@ -494,6 +494,8 @@ def dataset_poster(
 _P_STEPS = typer.Option(200, help="Adam steps.")
 _P_BATCH = typer.Option(4, help="Scenes per step.")
 _P_LR = typer.Option(2.0, help="Adam learning rate in 0..255 texture units.")
+_P_SCHEDULE = typer.Option("constant", help="Learning-rate schedule: constant, or cosine (lr down to 0 at "
+                                             "--steps).")
 _P_CROP = typer.Option("224x160", help="Train on HEIGHTxWIDTH windows around the poster (a speed-up; the "
                                        "test split is evaluated on full images), or none.")
 _P_MAX_TRAIN = typer.Option(None, help="Use only the first this many training scenes.")
@@ -522,11 +524,15 @@ def attack_poster(
     interp: str = typer.Option("bilinear", help="Warp interpolation: bilinear or nearest."),
     loss: str = typer.Option("heat_paf", help="heat_paf (suppress heat maps + PAFs) or paf (PAFs only)."),
     margin: float = _P_MARGIN, texture_size: str = _P_TEXSIZE,
-    steps: int = _P_STEPS, batch_size: int = _P_BATCH, lr: float = _P_LR,
+    steps: int = _P_STEPS, batch_size: int = _P_BATCH, lr: float = _P_LR, lr_schedule: str = _P_SCHEDULE,
     texture_init: str = typer.Option("grey", help="grey or uniform (seeded)."),
     eot_brightness: float = typer.Option(0.0, help="EOT: brightness shift range, 0..255 units."),
     eot_contrast: float = typer.Option(0.0, help="EOT: contrast factor range (0.2 = 0.8..1.2)."),
     eot_noise: float = typer.Option(0.0, help="EOT: Gaussian noise std, 0..255 units."),
+    eot_shift: float = typer.Option(0.0, help="EOT: the print slides on the poster by up to this fraction "
+                                    "of its width and height (0..0.5)."),
+    eot_scale: float = typer.Option(0.0, help="EOT: the print's scale range (0.1 = 0.9..1.1)."),
+    eot_rotation: float = typer.Option(0.0, help="EOT: the print turns in its plane by up to this, degrees."),
     train_crop: str = _P_CROP, max_train: int = _P_MAX_TRAIN, seed: int = _SEED,
     model: str = _MODEL, weights: Path = _WEIGHTS,
     out: Path = typer.Option(Path("runs/attack-poster"), help="Run folder (rerun resumes)."),
@@ -536,9 +542,10 @@ def attack_poster(
     from .experiments.poster_runs import run_poster_attack
     from .models import load_model
 
-    eot = EOTSettings(eot_brightness, eot_contrast, eot_noise)
+    eot = EOTSettings(eot_brightness, eot_contrast, eot_noise, eot_shift, eot_scale, eot_rotation)
     s = run_poster_attack(load_model(model, weights), dataset, out, interp=interp, loss=loss, margin=margin,
-                          steps=steps, batch_size=batch_size, lr=lr, texture_init=texture_init, eot=eot,
+                          steps=steps, batch_size=batch_size, lr=lr, lr_schedule=lr_schedule,
+                          texture_init=texture_init, eot=eot,
                           seed=seed, train_crop=_crop(train_crop), max_train=max_train,
                           texture_size=_poster_texture(texture_size))
     a, m = s["attack"], s["summary"]
@@ -555,7 +562,7 @@ def attack_poster_study(
     variants: str = typer.Option("all,same_distance,same_rotation,same_distance_rotation",
                                  help="Comma-separated variants (4 variants x 2 interpolations x 2 losses)."),
     margin: float = _P_MARGIN, texture_size: str = _P_TEXSIZE,
-    steps: int = _P_STEPS, batch_size: int = _P_BATCH, lr: float = _P_LR,
+    steps: int = _P_STEPS, batch_size: int = _P_BATCH, lr: float = _P_LR, lr_schedule: str = _P_SCHEDULE,
     train_crop: str = _P_CROP, max_train: int = _P_MAX_TRAIN, seed: int = _SEED,
     ray: str = _RAY,
     model: str = _MODEL,
@@ -569,7 +576,7 @@ def attack_poster_study(
     names = [v.strip() for v in variants.split(",")]
     report = run_poster_study(net, datasets, out, variants=names, ray=ray, model_name=model,
                               log=typer.echo, margin=margin, steps=steps, batch_size=batch_size, lr=lr,
-                              seed=seed,
+                              lr_schedule=lr_schedule, seed=seed,
                               train_crop=_crop(train_crop), max_train=max_train,
                               texture_size=_poster_texture(texture_size))
     typer.echo(f"{report['fully_suppressed_setups']} of {report['count']} setups suppress every joint on "

@@ -12,6 +12,7 @@ from invisible.attacks.loop import (
     SignGradient,
     batch_indices,
     optimise,
+    scheduled_lr,
     steps_per_epoch,
 )
 from invisible.attacks.losses import PoseLoss
@@ -36,6 +37,8 @@ def test_settings_errors():
         LoopSettings(optimizer="rmsprop")
     with pytest.raises(InvisibleError, match="lr must be > 0"):
         LoopSettings(lr=0)
+    with pytest.raises(UnknownNameError, match="unknown lr schedule 'step'; choose one of constant, cosine"):
+        LoopSettings(lr_schedule="step")
     with pytest.raises(UnknownNameError, match="unknown budget norm"):
         Budget("l1")
 
@@ -139,3 +142,44 @@ def test_jitter_moves_the_pattern_in_training_only_and_resumes(toy_net, toy_imag
     torch.testing.assert_close(rest.delta, full.delta, rtol=0, atol=1e-5)
     with pytest.raises(InvisibleError, match="universal pattern"):
         AdditiveNoise((32, 40), count=2, jitter=jitter)
+
+
+def test_cosine_schedule_values_and_the_steps_it_takes(toy_net, toy_images):
+    s = LoopSettings(steps=4, lr=2.0, lr_schedule="cosine")
+    assert [scheduled_lr(s, k) for k in range(4)] == pytest.approx([2.0, 1.0 + 2**-0.5, 1.0, 1.0 - 2**-0.5])
+    assert scheduled_lr(LoopSettings(steps=4, lr=2.0), 3) == 2.0
+    # a sign step moves every pixel it does not clip by exactly the step's size
+    f = AdditiveNoise((32, 40), budget=Budget("linf", 255))
+    deltas = [f.delta.detach().clone()]
+    optimise(toy_net, f, PoseLoss("suppress"), TensorImages(toy_images[:1]),
+             LoopSettings(steps=4, batch_size=1, optimizer="sign", lr=2.0, lr_schedule="cosine",
+                          progress=False),
+             on_step=lambda info: deltas.append(info.formation.delta.detach().clone()))
+    moves = [float((b - a).abs().max()) for a, b in zip(deltas, deltas[1:], strict=False)]
+    assert moves == pytest.approx([scheduled_lr(s, k) for k in range(4)], rel=1e-5)
+
+
+def test_cosine_resume_and_checkpoints_from_before_the_schedule(toy_net, toy_images, tmp_path):
+    data = TensorImages(toy_images)
+    cos = LoopSettings(steps=6, batch_size=2, optimizer="adam", lr=3.0, lr_schedule="cosine",
+                       checkpoint_every=2, progress=False, seed=2)
+    def run(settings, folder=None, **kw):
+        f = AdditiveNoise((32, 40), budget=Budget("linf", 16))
+        return optimise(toy_net, f, PoseLoss("suppress"), data, settings, checkpoint_dir=folder, **kw)
+
+    full = run(cos)
+    run(cos, tmp_path / "cos", stop_after=3)
+    rest = run(cos, tmp_path / "cos")
+    assert rest.resumed_from == 3
+    assert [r["loss"] for r in rest.history] == pytest.approx([r["loss"] for r in full.history])
+    # a checkpoint written before lr_schedule existed meant a constant step size
+    const = LoopSettings(steps=4, batch_size=2, progress=False)
+    run(const, tmp_path / "old", stop_after=2)
+    ckpt_path = tmp_path / "old" / "last.pt"
+    ckpt = torch.load(ckpt_path, weights_only=False)
+    del ckpt["settings"]["lr_schedule"]
+    torch.save(ckpt, ckpt_path)
+    with pytest.raises(CheckpointMismatchError, match="lr_schedule='constant', now 'cosine'"):
+        run(LoopSettings(steps=4, batch_size=2, progress=False, lr_schedule="cosine"), tmp_path / "old")
+    r = run(const, tmp_path / "old")
+    assert r.resumed_from == 2 and r.steps == 4

@@ -179,6 +179,45 @@ def test_eot_is_seeded_off_by_default_and_training_only():
         EOTSettings(contrast=1.5)
 
 
+def test_geometric_eot_slides_grows_and_turns_the_print_about_its_centre():
+    ht, wt = 12, 20
+    f64 = torch.float64
+    corner = torch.tensor([0.0, 0.0, 1.0], dtype=f64)
+    centre = torch.tensor([wt / 2, ht / 2, 1.0], dtype=f64)
+    assert torch.equal(EOTSettings().texture_jitter(3, (ht, wt), 5), torch.eye(3, dtype=f64).expand(3, 3, 3))
+    m = EOTSettings(shift=0.25).texture_jitter(64, (ht, wt), 5)
+    moved = m @ centre
+    assert (moved[:, 0] - wt / 2).abs().max() <= 0.25 * wt
+    assert (moved[:, 1] - ht / 2).abs().max() <= 0.25 * ht
+    assert (moved[:, 0] - wt / 2).abs().max() > 0.2 * wt  # the range is used
+    torch.testing.assert_close(m[:, :2, :2], torch.eye(2, dtype=f64).expand(64, 2, 2))  # pure shifts
+    m = EOTSettings(scale=0.3).texture_jitter(64, (ht, wt), 5)
+    torch.testing.assert_close(m @ centre, centre.expand(64, 3))  # the centre stays
+    k = (m @ corner - centre)[:, 0] / (-wt / 2)  # the corner's distance to the centre scales by k
+    assert 0.7 <= float(k.min()) < 0.8 and 1.2 < float(k.max()) <= 1.3
+    m = EOTSettings(rotation=10).texture_jitter(64, (ht, wt), 5)
+    torch.testing.assert_close(m @ centre, centre.expand(64, 3))
+    torch.testing.assert_close(torch.linalg.det(m), torch.ones(64, dtype=f64))  # no scaling
+    turn = torch.rad2deg(torch.atan2(m[:, 1, 0], m[:, 0, 0]))
+    assert float(turn.abs().max()) <= 10 and float(turn.abs().max()) > 8
+    assert torch.equal(EOTSettings(shift=0.1).texture_jitter(2, (ht, wt), 5),
+                       EOTSettings(shift=0.1).texture_jitter(2, (ht, wt), 5))
+    # in the formation: training images move with the seed, evaluation images do not
+    data = PosterSamples()
+    batch = collate([data[i] for i in range(2)])
+    batch["seed"] = 3
+    plain = PosterTexture(TEX, "nearest", init="uniform", generator=torch.Generator().manual_seed(0))
+    slid = PosterTexture(TEX, "nearest", eot=EOTSettings(shift=0.2))
+    with torch.no_grad():
+        slid.texture.copy_(plain.texture)
+    inside = batch["mask"].expand(-1, 3, -1, -1) > 0.5
+    assert not torch.equal(slid.train()(batch)[inside], plain.train()(batch)[inside])
+    assert torch.equal(slid.train()(batch)[~inside], plain(batch)[~inside])  # the scene around is untouched
+    assert torch.equal(slid.eval()(batch), plain.eval()(batch))
+    with pytest.raises(InvisibleError, match="shift <= 0.5"):
+        EOTSettings(shift=0.6)
+
+
 def test_input_errors_are_typed():
     f = PosterTexture(TEX)
     with pytest.raises(ValueError, match="needs 'homography'"):
@@ -255,6 +294,19 @@ def test_study_runs_every_setup_resumes_and_reports(tmp_path, tiny_datasets, toy
     assert again["attack"] == m["attack"]  # a finished run is not redone (same timings, same step count)
     one = study_report(out, [{"variant": "same_distance_rotation", "interp": "nearest", "loss": "paf"}])
     assert one["count"] == 1 and one["setups"][0]["steps"] == 2
+    # the learning-rate schedule is recorded; an unknown one is refused before any folder is made
+    import yaml
+
+    sdr = tiny_datasets / "same_distance_rotation"
+    cos = run_poster_attack(toy_net, sdr, tmp_path / "cos", interp="nearest", loss="paf",
+                            lr_schedule="cosine", eot=EOTSettings(shift=0.1, rotation=4), **kw)
+    assert cos["attack"]["steps"] == 1
+    config = yaml.safe_load((tmp_path / "cos" / "config.yaml").read_text())
+    assert config["lr_schedule"] == "cosine"
+    assert config["eot_geometry"] == {"shift": 0.1, "scale": 0.0, "rotation": 4.0}
+    with pytest.raises(InvisibleError, match="unknown lr schedule 'step'"):
+        run_poster_attack(toy_net, sdr, tmp_path / "bad", lr_schedule="step", **kw)
+    assert not (tmp_path / "bad").exists()
 
 
 def test_study_refuses_missing_datasets(tmp_path, toy_net):

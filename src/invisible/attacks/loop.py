@@ -38,6 +38,7 @@ from ..runs import atomic_write_bytes
 
 Batch = dict[str, Any]
 OPTIMIZERS = ("sign", "adam", "sgd")
+LR_SCHEDULES = ("constant", "cosine")
 
 
 class CheckpointMismatchError(InvisibleError, ValueError):
@@ -85,6 +86,10 @@ class LoopSettings:
     """``sign`` (IGSM/PGD signed gradient), ``adam`` or ``sgd``."""
     lr: float = 1.0
     """Step size in parameter units (for noise: 0..255 pixel values per step with ``sign``)."""
+    lr_schedule: str = "constant"
+    """``constant`` or ``cosine``: step ``s`` (0-based) takes ``lr * (1 + cos(pi * s / steps)) / 2``, from
+    ``lr`` down towards 0 at ``steps`` (:func:`scheduled_lr`). A function of the step, so a resumed run
+    continues the same curve; extending ``steps`` of a cosine run stretches the rest of it."""
     betas: tuple[float, float] = (0.9, 0.999)
     """Adam betas."""
     checkpoint_every: int = 50
@@ -105,6 +110,9 @@ class LoopSettings:
                                  f"got {self.steps}, {self.batch_size}")
         if not self.lr > 0:
             raise InvisibleError(f"lr must be > 0, got {self.lr}")
+        if self.lr_schedule not in LR_SCHEDULES:
+            raise UnknownNameError(f"unknown lr schedule {self.lr_schedule!r}; "
+                                   f"choose one of {', '.join(LR_SCHEDULES)}")
         self.betas = tuple(self.betas)
 
 
@@ -185,6 +193,13 @@ def batch_indices(num_samples: int, step: int, settings: LoopSettings) -> list[i
     return order[k * settings.batch_size:(k + 1) * settings.batch_size]
 
 
+def scheduled_lr(settings: LoopSettings, step: int) -> float:
+    """The step size of 0-based ``step`` under ``settings.lr_schedule`` (see :class:`LoopSettings`)."""
+    if settings.lr_schedule == "constant" or settings.steps == 0:
+        return settings.lr
+    return settings.lr * 0.5 * (1.0 + math.cos(math.pi * min(step, settings.steps) / settings.steps))
+
+
 def _make_optimizer(params, settings: LoopSettings) -> torch.optim.Optimizer:
     if settings.optimizer == "sign":
         return SignGradient(params, lr=settings.lr)
@@ -251,6 +266,8 @@ def optimise(model: nn.Module, formation: Formation, loss: Callable[..., torch.T
             batch = _to_device(batch, device)
             batch["seed"] = settings.seed * 1_000_003 + 7919 * step + 1
             optimizer.zero_grad(set_to_none=True)
+            for group in optimizer.param_groups:
+                group["lr"] = scheduled_lr(settings, step)
             images = formation(batch)
             per_sample = loss(model(images), batch.get("target"))
             data_term = per_sample.mean()
@@ -303,7 +320,9 @@ def _progress(start: int, end: int, enabled: bool):
     return tqdm(total=end, initial=start, desc="attack", unit="step", leave=False)
 
 
-_RESUME_KEYS = ("batch_size", "optimizer", "lr", "betas", "seed", "shuffle")
+_RESUME_KEYS = ("batch_size", "optimizer", "lr", "lr_schedule", "betas", "seed", "shuffle")
+_RESUME_DEFAULTS = {"lr_schedule": "constant"}
+"""What a checkpoint written before a key existed meant by it."""
 
 
 def _save_checkpoint(path: Path, step: int, formation: Formation, optimizer: torch.optim.Optimizer,
@@ -321,7 +340,7 @@ def _load_checkpoint(path: Path, formation: Formation, optimizer: torch.optim.Op
     ckpt = torch.load(path, map_location="cpu", weights_only=False)
     old = ckpt.get("settings", {})
     for key in _RESUME_KEYS:
-        before = tuple(old[key]) if key == "betas" else old.get(key)
+        before = tuple(old[key]) if key == "betas" else old.get(key, _RESUME_DEFAULTS.get(key))
         if before != getattr(settings, key):
             raise CheckpointMismatchError(f"{path}: checkpoint was made with {key}={before!r}, now "
                                           f"{getattr(settings, key)!r}; use a new run folder")
@@ -334,6 +353,6 @@ def _load_checkpoint(path: Path, formation: Formation, optimizer: torch.optim.Op
     return int(ckpt["step"]), list(ckpt.get("history", []))
 
 
-__all__ = ["OPTIMIZERS", "Batch", "CheckpointMismatchError", "Formation", "LoopResult", "LoopSettings",
-           "SignGradient", "StepHook", "StepInfo", "batch_indices", "collate", "optimise", "step_hooks",
-           "steps_per_epoch"]
+__all__ = ["LR_SCHEDULES", "OPTIMIZERS", "Batch", "CheckpointMismatchError", "Formation", "LoopResult",
+           "LoopSettings", "SignGradient", "StepHook", "StepInfo", "batch_indices", "collate", "optimise",
+           "scheduled_lr", "step_hooks", "steps_per_epoch"]

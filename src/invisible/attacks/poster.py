@@ -101,19 +101,53 @@ class EOTSettings:
     Per sample, drawn from ``batch["seed"]``: ``poster * contrast + brightness + noise`` with contrast
     uniform in [1 - contrast, 1 + contrast] (about 127.5), brightness uniform in [-brightness, brightness]
     and Gaussian noise of std ``noise``, all in 0..255 units; the result is clamped to 0..255.
+
+    Geometric (the print slides, grows and turns on the poster board): before the warp, texel coordinates
+    go through ``T(c) R(rotation) S(scale) T(-c) T(shift)`` about the texture centre ``c``, with the shift
+    uniform in ``[-shift, shift]`` of the texture's width and height, the scale factor uniform in
+    ``[1 - scale, 1 + scale]`` and the in-plane rotation uniform in ``[-rotation, rotation]`` degrees. The
+    mask stays the poster's; where the moved print leaves the board, its border texels fill in.
     """
 
     brightness: float = 0.0
     contrast: float = 0.0
     noise: float = 0.0
+    shift: float = 0.0
+    scale: float = 0.0
+    rotation: float = 0.0
 
     def __post_init__(self) -> None:
-        if min(self.brightness, self.contrast, self.noise) < 0 or self.contrast >= 1:
-            raise InvisibleError(f"EOT ranges must be >= 0 (contrast < 1), got {self}")
+        if min(self.brightness, self.contrast, self.noise, self.shift, self.scale, self.rotation) < 0 \
+                or self.contrast >= 1 or self.scale >= 1 or self.shift > 0.5:
+            raise InvisibleError(
+                f"EOT ranges must be >= 0 (contrast < 1, scale < 1, shift <= 0.5), got {self}"
+            )
 
     @property
     def active(self) -> bool:
         return self.brightness > 0 or self.contrast > 0 or self.noise > 0
+
+    @property
+    def geometric(self) -> bool:
+        return self.shift > 0 or self.scale > 0 or self.rotation > 0
+
+    def texture_jitter(self, batch: int, texture_size: tuple[int, int], seed: int) -> torch.Tensor:
+        """(batch, 3, 3) float64 maps of texel coordinates (corner-origin pixels of a ``texture_size`` =
+        (Ht, Wt) texture), seeded by ``seed``; identities when no geometric range is set."""
+        ht, wt = (float(v) for v in texture_size)
+        g = torch.Generator().manual_seed(int(seed) + 104_729)  # not the photometric draws
+        u = torch.rand(batch, 4, generator=g, dtype=torch.float64) * 2 - 1
+        tx, ty = u[:, 0] * self.shift * wt, u[:, 1] * self.shift * ht
+        k = 1 + u[:, 2] * self.scale
+        a = torch.deg2rad(u[:, 3] * self.rotation)
+        cx, cy = wt / 2, ht / 2
+        cos, sin = torch.cos(a) * k, torch.sin(a) * k
+        m = torch.zeros(batch, 3, 3, dtype=torch.float64)
+        m[:, 0, 0], m[:, 0, 1], m[:, 1, 0], m[:, 1, 1], m[:, 2, 2] = cos, -sin, sin, cos, 1.0
+        # T(c) R S T(-c) T(shift): the translation column is R S (shift - c) + c
+        m[:, 0, 2] = cos * (tx - cx) - sin * (ty - cy) + cx
+        m[:, 1, 2] = sin * (tx - cx) + cos * (ty - cy) + cy
+        return m
 
     def apply(self, poster: torch.Tensor, seed: int) -> torch.Tensor:
         """Transform warped posters (B, 3, H, W) 0..255 with random draws seeded by ``seed``."""
@@ -176,7 +210,12 @@ class PosterTexture(Formation):
                 )
         images = batch["image"]
         check_images(images)
-        warped = warp_texture(self.texture, self.homographies(batch), tuple(images.shape[-2:]), self.mode)
+        hom = self.homographies(batch)
+        if self.training and self.eot.geometric:
+            seed = int(batch.get("seed", 0))
+            jitter = self.eot.texture_jitter(hom.shape[0], tuple(self.texture.shape[-2:]), seed)
+            hom = hom @ jitter.to(hom)
+        warped = warp_texture(self.texture, hom, tuple(images.shape[-2:]), self.mode)
         if self.training and self.eot.active:
             warped = self.eot.apply(warped, int(batch.get("seed", 0)))
         return paste(images, warped, batch["mask"])

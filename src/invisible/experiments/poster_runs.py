@@ -30,7 +30,7 @@ import numpy as np
 import torch
 
 from .._checks import InvisibleError, check_choice
-from ..attacks.loop import LoopSettings, collate, optimise
+from ..attacks.loop import LR_SCHEDULES, LoopSettings, collate, optimise
 from ..attacks.noise_attacks import Evaluation, detect_people
 from ..attacks.poster import INTERPOLATIONS, POSTER_LOSSES, EOTSettings, PosterTexture, poster_loss
 from ..data.images import save_image
@@ -119,6 +119,10 @@ def _texture_image(formation: PosterTexture) -> torch.Tensor:
     return formation.texture.detach()[0].clamp(0, 255).cpu()
 
 
+NO_GEOMETRY = {"shift": 0.0, "scale": 0.0, "rotation": 0.0}
+"""The ``eot_geometry`` a run folder from before the geometric EOT ranges existed meant."""
+
+
 def run_poster_attack(
     model,
     dataset_dir: str | Path,
@@ -130,6 +134,7 @@ def run_poster_attack(
     steps: int = 200,
     batch_size: int = 4,
     lr: float = 2.0,
+    lr_schedule: str = "constant",
     texture_init: str = "grey",
     eot: EOTSettings | None = None,
     seed: int = 0,
@@ -150,19 +155,23 @@ def run_poster_attack(
             thesis's L2). Map values within +-margin of 0 cost nothing, so the steps go to the scenes and
             cells where a detection still survives.
         steps, batch_size, lr: Adam steps, samples per step, learning rate in 0..255 texture units.
+        lr_schedule: ``constant`` or ``cosine`` (from ``lr`` down to 0 at ``steps``; see
+            :class:`~invisible.attacks.loop.LoopSettings`).
         texture_init: ``grey`` or ``uniform`` (seeded by ``seed``).
         max_train: use only the first this many training samples (quick runs).
         train_crop: train on (h, w) windows around the posters (:class:`PosterCrops`, a speed-up; the test
             split is always evaluated on full images).
         texture_size: (h, w) texels of the optimised texture; None = the dataset's (128 x 128). The
             homographies are rescaled (:class:`PosterTexture`). Run folders from before ``margin`` and
-            ``texture_size`` existed resume as margin 0 and the dataset's size.
+            ``texture_size`` (``lr_schedule``, ``eot_geometry``) existed resume as margin 0 and the dataset's
+            size (a constant step size, no geometric EOT).
         stop_after: stop the loop after this step (a checkpoint is written; for tests of resume).
     Returns:
         the ``metrics.json`` content (without the per-image rows). A run folder that already finished
         ``steps`` steps is not redone: its stored result is returned.
     """
     check_choice(interp, INTERPOLATIONS, "interpolation")
+    check_choice(lr_schedule, LR_SCHEDULES, "lr schedule")
     loss_fn = poster_loss(loss, margin)
     eot = eot or EOTSettings()
     config = {
@@ -175,8 +184,10 @@ def run_poster_attack(
         "batch_size": batch_size,
         "optimizer": "adam",
         "lr": lr,
+        "lr_schedule": lr_schedule,
         "texture_init": texture_init,
         "eot": {"brightness": eot.brightness, "contrast": eot.contrast, "noise": eot.noise},
+        "eot_geometry": {"shift": eot.shift, "scale": eot.scale, "rotation": eot.rotation},
         "seed": seed,
         "decode_settings": decode_settings,
         "radius": radius,
@@ -186,7 +197,9 @@ def run_poster_attack(
     }
     train = PosterScenes(dataset_dir, "train")  # before the run folder: a wrong path leaves no folder behind
     test = PosterScenes(dataset_dir, "test")
-    run = RunFolder(out, config, resume_ignore=("steps",), added_keys={"margin": 0.0, "texture_size": None})
+    run = RunFolder(out, config, resume_ignore=("steps",), added_keys={"margin": 0.0, "texture_size": None,
+                                                                         "lr_schedule": "constant",
+                                                                         "eot_geometry": NO_GEOMETRY})
     done = run.root / "metrics.json"
     if done.is_file() and stop_after is None:
         previous = json.loads(done.read_text())
@@ -209,6 +222,7 @@ def run_poster_attack(
         batch_size=batch_size,
         optimizer="adam",
         lr=lr,
+        lr_schedule=lr_schedule,
         checkpoint_every=checkpoint_every,
         progress=progress,
         seed=seed,

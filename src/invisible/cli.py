@@ -477,12 +477,17 @@ def dataset_poster(
     people: str = typer.Option("anny", help="anny (ten people, ten poses) or stand_in (a box figure)."),
     texture_size: str = typer.Option("128x128", help="HEIGHTxWIDTH of the poster texture the saved "
                                                      "homographies map from."),
+    poster_size: str = typer.Option("59.4x42", help="HEIGHTxWIDTH of the poster in cm (A2 portrait; "
+                                                    "42x59.4 is A2 landscape)."),
 ) -> None:
     """Render poster scenes with Mitsuba 3: XML, EXR, PNG, poster mask and homography per sample."""
     from .data.images import parse_size
+    from .data.poster_geometry import PosterSettings, parse_poster_size
     from .data.poster_scenes import SceneSettings, create_poster_dataset
 
-    settings = SceneSettings(spp=spp, people=people, seed=seed, texture_size=parse_size(texture_size))
+    height_cm, width_cm = parse_poster_size(poster_size)
+    settings = SceneSettings(spp=spp, people=people, seed=seed, texture_size=parse_size(texture_size),
+                             poster=PosterSettings(width_cm=width_cm, height_cm=height_cm))
     report = create_poster_dataset(out, variant, count, settings, processes=processes,
                                    legacy_xml=legacy_xml)
     typer.echo(f"{report.rendered} rendered, {report.skipped} already there, "

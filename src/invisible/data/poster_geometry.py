@@ -91,6 +91,18 @@ class PosterSettings:
             raise PosterGeometryError(f"poster size must be > 0 cm, got {self.width_cm} x {self.height_cm}")
 
 
+def parse_poster_size(text: str) -> tuple[float, float]:
+    """Parse ``HEIGHTxWIDTH`` in cm (e.g. ``59.4x42``, A2 portrait) into (height_cm, width_cm)."""
+    try:
+        h, w = (float(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise PosterGeometryError(f"poster size {text!r}: expected HEIGHTxWIDTH in cm, e.g. 59.4x42") \
+            from None
+    if not (1 <= h <= 500 and 1 <= w <= 500):
+        raise PosterGeometryError(f"poster size {text!r}: each side must be within 1..500 cm")
+    return h, w
+
+
 # --- matrices (float64, (4, 4), column vectors: p_out = M @ p_in) ---------------------------------------
 
 
@@ -284,6 +296,7 @@ __all__ = [
     "fill_polygon",
     "homography_from_corners",
     "model_matrix",
+    "parse_poster_size",
     "poster_local_corners",
     "poster_view",
     "project_points",

@@ -103,7 +103,7 @@ class EOTSettings:
     and Gaussian noise of std ``noise``, all in 0..255 units; the result is clamped to 0..255.
 
     Geometric (the print slides, grows and turns on the poster board): before the warp, texel coordinates
-    go through ``T(c) R(rotation) S(scale) T(-c) T(shift)`` about the texture centre ``c``, with the shift
+    go through ``T(shift) T(c) R(rotation) S(scale) T(-c)`` about the texture centre ``c``, with the shift
     uniform in ``[-shift, shift]`` of the texture's width and height, the scale factor uniform in
     ``[1 - scale, 1 + scale]`` and the in-plane rotation uniform in ``[-rotation, rotation]`` degrees. The
     mask stays the poster's; where the moved print leaves the board, its border texels fill in.
@@ -133,21 +133,17 @@ class EOTSettings:
 
     def texture_jitter(self, batch: int, texture_size: tuple[int, int], seed: int) -> torch.Tensor:
         """(batch, 3, 3) float64 maps of texel coordinates (corner-origin pixels of a ``texture_size`` =
-        (Ht, Wt) texture), seeded by ``seed``; identities when no geometric range is set."""
+        (Ht, Wt) texture), seeded by ``seed``; identities when no geometric range is set. Built with
+        kornia's ``get_affine_matrix2d``: ``T(shift) T(c) R(angle) S(scale) T(-c)``."""
+        from kornia.geometry.transform import get_affine_matrix2d
+
         ht, wt = (float(v) for v in texture_size)
         g = torch.Generator().manual_seed(int(seed) + 104_729)  # not the photometric draws
         u = torch.rand(batch, 4, generator=g, dtype=torch.float64) * 2 - 1
-        tx, ty = u[:, 0] * self.shift * wt, u[:, 1] * self.shift * ht
-        k = 1 + u[:, 2] * self.scale
-        a = torch.deg2rad(u[:, 3] * self.rotation)
-        cx, cy = wt / 2, ht / 2
-        cos, sin = torch.cos(a) * k, torch.sin(a) * k
-        m = torch.zeros(batch, 3, 3, dtype=torch.float64)
-        m[:, 0, 0], m[:, 0, 1], m[:, 1, 0], m[:, 1, 1], m[:, 2, 2] = cos, -sin, sin, cos, 1.0
-        # T(c) R S T(-c) T(shift): the translation column is R S (shift - c) + c
-        m[:, 0, 2] = cos * (tx - cx) - sin * (ty - cy) + cx
-        m[:, 1, 2] = sin * (tx - cx) + cos * (ty - cy) + cy
-        return m
+        shift = u[:, :2] * self.shift * torch.tensor([wt, ht], dtype=torch.float64)
+        centre = torch.tensor([[wt / 2, ht / 2]], dtype=torch.float64).expand(batch, 2)
+        scale = (1 + u[:, 2:3] * self.scale).expand(batch, 2)
+        return get_affine_matrix2d(shift, centre, scale, u[:, 3] * self.rotation)
 
     def apply(self, poster: torch.Tensor, seed: int) -> torch.Tensor:
         """Transform warped posters (B, 3, H, W) 0..255 with random draws seeded by ``seed``."""

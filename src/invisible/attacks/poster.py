@@ -207,13 +207,12 @@ class PosterTexture(Formation):
         images = batch["image"]
         check_images(images)
         hom = self.homographies(batch)
+        seed = int(batch.get("seed", 0))
         if self.training and self.eot.geometric:
-            seed = int(batch.get("seed", 0))
-            jitter = self.eot.texture_jitter(hom.shape[0], tuple(self.texture.shape[-2:]), seed)
-            hom = hom @ jitter.to(hom)
+            hom = hom @ self.eot.texture_jitter(hom.shape[0], tuple(self.texture.shape[-2:]), seed).to(hom)
         warped = warp_texture(self.texture, hom, tuple(images.shape[-2:]), self.mode)
         if self.training and self.eot.active:
-            warped = self.eot.apply(warped, int(batch.get("seed", 0)))
+            warped = self.eot.apply(warped, seed)
         return paste(images, warped, batch["mask"])
 
     def homographies(self, batch: Batch) -> torch.Tensor:

@@ -30,7 +30,7 @@ import numpy as np
 import torch
 
 from .._checks import InvisibleError, check_choice
-from ..attacks.loop import LR_SCHEDULES, LoopSettings, collate, optimise
+from ..attacks.loop import LoopSettings, collate, optimise
 from ..attacks.noise_attacks import Evaluation, detect_people
 from ..attacks.poster import INTERPOLATIONS, POSTER_LOSSES, EOTSettings, PosterTexture, poster_loss
 from ..data.images import save_image
@@ -119,8 +119,9 @@ def _texture_image(formation: PosterTexture) -> torch.Tensor:
     return formation.texture.detach()[0].clamp(0, 255).cpu()
 
 
-NO_GEOMETRY = {"shift": 0.0, "scale": 0.0, "rotation": 0.0}
-"""The ``eot_geometry`` a run folder from before the geometric EOT ranges existed meant."""
+_ADDED_KEYS = {"margin": 0.0, "texture_size": None, "lr_schedule": "constant",
+               "eot_geometry": {"shift": 0.0, "scale": 0.0, "rotation": 0.0}}
+"""Config keys newer than the first poster runs, with what a run folder that lacks one meant by it."""
 
 
 def run_poster_attack(
@@ -162,16 +163,24 @@ def run_poster_attack(
         train_crop: train on (h, w) windows around the posters (:class:`PosterCrops`, a speed-up; the test
             split is always evaluated on full images).
         texture_size: (h, w) texels of the optimised texture; None = the dataset's (128 x 128). The
-            homographies are rescaled (:class:`PosterTexture`). Run folders from before ``margin`` and
-            ``texture_size`` (``lr_schedule``, ``eot_geometry``) existed resume as margin 0 and the dataset's
-            size (a constant step size, no geometric EOT).
+            homographies are rescaled (:class:`PosterTexture`). Run folders from before a key existed
+            resume at its old meaning (:data:`_ADDED_KEYS`).
         stop_after: stop the loop after this step (a checkpoint is written; for tests of resume).
     Returns:
         the ``metrics.json`` content (without the per-image rows). A run folder that already finished
         ``steps`` steps is not redone: its stored result is returned.
     """
     check_choice(interp, INTERPOLATIONS, "interpolation")
-    check_choice(lr_schedule, LR_SCHEDULES, "lr schedule")
+    settings = LoopSettings(  # validated before the run folder exists
+        steps=steps,
+        batch_size=batch_size,
+        optimizer="adam",
+        lr=lr,
+        lr_schedule=lr_schedule,
+        checkpoint_every=checkpoint_every,
+        progress=progress,
+        seed=seed,
+    )
     loss_fn = poster_loss(loss, margin)
     eot = eot or EOTSettings()
     config = {
@@ -197,9 +206,7 @@ def run_poster_attack(
     }
     train = PosterScenes(dataset_dir, "train")  # before the run folder: a wrong path leaves no folder behind
     test = PosterScenes(dataset_dir, "test")
-    run = RunFolder(out, config, resume_ignore=("steps",), added_keys={"margin": 0.0, "texture_size": None,
-                                                                         "lr_schedule": "constant",
-                                                                         "eot_geometry": NO_GEOMETRY})
+    run = RunFolder(out, config, resume_ignore=("steps",), added_keys=_ADDED_KEYS)
     done = run.root / "metrics.json"
     if done.is_file() and stop_after is None:
         previous = json.loads(done.read_text())
@@ -217,16 +224,6 @@ def run_poster_attack(
     formation = PosterTexture(texture_size, interp, texture_init, eot, generator=g)
     device = next(model.parameters()).device if any(True for _ in model.parameters()) else torch.device("cpu")
     formation = formation.to(device).train()
-    settings = LoopSettings(
-        steps=steps,
-        batch_size=batch_size,
-        optimizer="adam",
-        lr=lr,
-        lr_schedule=lr_schedule,
-        checkpoint_every=checkpoint_every,
-        progress=progress,
-        seed=seed,
-    )
     result = optimise(
         model,
         formation,
